@@ -1,0 +1,1 @@
+"""Thin pythonfmu adapters over `parafoil_cosim.models`, and their build."""

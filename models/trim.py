@@ -1,0 +1,271 @@
+"""Trim (steady glides and steady turns) and local stability of the 9-DOF model.
+
+A steady glide or turn is an equilibrium of the dynamics reduced by their symmetries:
+the position of C and the common heading do not enter the right-hand side in still
+air, so the 14 reduced states are
+
+    phi_p, theta_p, phi_b, theta_b, dpsi = psi_b - psi_p,
+    p_p, q_p, r_p, p_b, q_b, r_b, and V_c in the heading frame (rotated by psi_p),
+
+whose rates vanish in a steady turn (the heading then grows at the turn rate
+psi_p_dot; a straight glide is the turn with zero rate). Trim solves g(z) = 0 by
+Levenberg-Marquardt with the exact (complex-step) Jacobian; stability comes from
+the eigenvalues of dg/dz. Eigenvalues that vanish to machine precision are the
+structurally neutral modes (the payload's free spin about its link when the joint
+has no yaw stiffness) and are reported apart, not counted for the verdict.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .dynamics import (G0, IDX, ModelParams, N_STATES, _rhs_complex, _rhs_real, check_inputs,
+                       model_params, solve_system)
+from .errors import ModelInputError
+from .vehicle import Vehicle
+
+REDUCED_NAMES = ("phi_p", "theta_p", "phi_b", "theta_b", "dpsi", "p_p", "q_p", "r_p",
+                 "p_b", "q_b", "r_b", "u_h", "v_h", "w_h")
+NEUTRAL_TOL = 1e-7   # |lambda| [1/s] below which a mode is structurally neutral
+
+
+def full_state(z, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0):
+    """The 18-state vector of reduced state z placed at a position and heading."""
+    z = list(z)
+    c, s = math.cos(psi_p), math.sin(psi_p)
+    uh, vh, wh = z[11], z[12], z[13]
+    return [x_n, y_e, h, z[0], z[1], psi_p, z[2], z[3], psi_p + z[4],
+            z[5], z[6], z[7], z[8], z[9], z[10], c * uh - s * vh, s * uh + c * vh, wh]
+
+
+def reduced_state(x):
+    """The reduced state of an 18-state vector (inverse of `full_state`)."""
+    x = list(x)
+    psi = x[IDX["psi_p"]]
+    c, s = math.cos(psi), math.sin(psi)
+    un, ve = x[15], x[16]
+    dpsi = x[8] - psi
+    dpsi = dpsi - 2 * math.pi * round(dpsi / (2 * math.pi))
+    return np.array([x[3], x[4], x[6], x[7], dpsi, x[9], x[10], x[11], x[12], x[13], x[14],
+                     c * un + s * ve, -s * un + c * ve, x[17]])
+
+
+def _reduced_rhs(z, u, params, f):
+    # heading 0 without loss of generality: the heading frame is then NED
+    uh, vh, wh = z[11], z[12], z[13]
+    x = [0.0, 0.0, 1000.0, z[0], z[1], 0.0 * z[0], z[2], z[3], z[4],
+         z[5], z[6], z[7], z[8], z[9], z[10], uh, vh, wh]
+    d = f(0.0, x, u, params)
+    psi_dot = d[5]
+    return [d[3], d[4], d[6], d[7], d[8] - d[5], d[9], d[10], d[11], d[12], d[13], d[14],
+            d[15] + psi_dot * vh, d[16] - psi_dot * uh, d[17]]
+
+
+def reduced_rhs(z, u, params: ModelParams) -> np.ndarray:
+    """g(z, u): rates of the 14 reduced states (zero at a trim)."""
+    return np.array(_reduced_rhs(list(map(float, z)), list(u), params, _rhs_real))
+
+
+def reduced_jacobian(z, u, params: ModelParams, h: float = 1e-30) -> np.ndarray:
+    """Exact dg/dz (14x14) by complex step."""
+    z = np.asarray(z, dtype=float)
+    uc = [complex(v) for v in u]
+    J = np.empty((14, 14))
+    for j in range(14):
+        zc = z.astype(complex)
+        zc[j] += 1j * h
+        J[:, j] = np.imag(np.array(_reduced_rhs(zc.tolist(), uc, params, _rhs_complex))) / h
+    return J
+
+
+@dataclass
+class TrimResult:
+    """A steady glide or turn and its stability."""
+
+    delta_a: float
+    delta_s: float
+    mu: float
+    rho: float
+    z: np.ndarray                 # reduced state
+    alpha_p: float                # [rad]
+    beta_p: float                 # [rad]
+    airspeed: float               # canopy airspeed [m/s]
+    gamma: float                  # glide angle, positive descending [rad]
+    turn_rate: float              # psi_p_dot [rad/s]
+    phi_p: float                  # canopy bank [rad]
+    phi_b: float                  # payload bank [rad]
+    theta_p: float
+    theta_b: float
+    descent_rate: float           # [m/s]
+    ground_speed: float           # [m/s] (still air)
+    joint_force: np.ndarray       # F_c, NED [N]
+    eigenvalues: np.ndarray       # non-neutral eigenvalues of dg/dz
+    neutral_eigenvalues: np.ndarray
+    residual: float
+    stable: bool = field(init=False)
+
+    def __post_init__(self):
+        self.stable = bool(np.all(self.eigenvalues.real < 0.0))
+
+    @property
+    def post_stall(self) -> bool:
+        """True above the stall angle of the zero-brake table (CL maximum)."""
+        return self._post_stall
+
+    def state(self, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0) -> np.ndarray:
+        return np.array(full_state(self.z, x_n, y_e, h, psi_p))
+
+    def as_dict(self) -> dict:
+        return {
+            "delta_a": self.delta_a, "delta_s": self.delta_s, "mu_deg": math.degrees(self.mu),
+            "rho": self.rho,
+            "alpha_p_deg": math.degrees(self.alpha_p), "beta_p_deg": math.degrees(self.beta_p),
+            "airspeed": self.airspeed, "gamma_deg": math.degrees(self.gamma),
+            "turn_rate_deg_s": math.degrees(self.turn_rate),
+            "phi_p_deg": math.degrees(self.phi_p), "phi_b_deg": math.degrees(self.phi_b),
+            "theta_p_deg": math.degrees(self.theta_p), "theta_b_deg": math.degrees(self.theta_b),
+            "descent_rate": self.descent_rate, "ground_speed": self.ground_speed,
+            "turn_radius": (self.ground_speed / abs(self.turn_rate)
+                            if abs(self.turn_rate) > 1e-9 else None),
+            "joint_force_N": self.joint_force.tolist(),
+            "stable": self.stable,
+            "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
+            "neutral_eigenvalues": [[float(e.real), float(e.imag)] for e in self.neutral_eigenvalues],
+            "residual": self.residual,
+        }
+
+
+def initial_guess(alpha: float, gamma: float, V: float, mu: float, turn_rate: float = 0.0):
+    """A rough reduced state for a glide at (alpha, gamma, V), canopy hanging at -mu."""
+    theta_p = alpha - gamma
+    phi = math.atan2(V * turn_rate, G0)
+    ct, st = math.cos(theta_p), math.sin(theta_p)
+    p = -st * turn_rate
+    q = math.sin(phi) * ct * turn_rate
+    r = math.cos(phi) * ct * turn_rate
+    return np.array([phi, theta_p, phi, 0.0, 0.0, p, q, r, 0.0, q, r,
+                     V * math.cos(gamma), 0.0, V * math.sin(gamma)])
+
+
+def _analyse(z, u, params: ModelParams, residual: float) -> TrimResult:
+    x = full_state(z)
+    sol = solve_system(x, u, params)
+    d = _rhs_real(0.0, x, list(u), params)
+    J = reduced_jacobian(z, u, params)
+    lam = np.linalg.eigvals(J)
+    neutral = np.abs(lam) < NEUTRAL_TOL
+    un, ve, wd = x[15], x[16], x[17]
+    vh = math.hypot(un, ve)
+    res = TrimResult(
+        delta_a=u[0], delta_s=u[1], mu=params.vehicle.mu, rho=u[5], z=np.asarray(z, dtype=float),
+        alpha_p=sol.alpha_p, beta_p=sol.beta_p, airspeed=sol.V_a,
+        gamma=math.atan2(wd, vh), turn_rate=d[5], phi_p=x[3], phi_b=x[6], theta_p=x[4],
+        theta_b=x[7], descent_rate=wd, ground_speed=vh, joint_force=sol.F_c,
+        eigenvalues=np.sort_complex(lam[~neutral]), neutral_eigenvalues=lam[neutral],
+        residual=residual)
+    a_stall = _stall_angle(params)
+    res._post_stall = sol.alpha_p > a_stall
+    return res
+
+
+def _stall_angle(params: ModelParams) -> float:
+    """Angle of attack of the zero-brake CL maximum [rad]."""
+    t = params.vehicle.tables
+    i = int(np.argmax(t.CL[0]))
+    return t.alpha[i]
+
+
+def solve_trim(delta_a: float, delta_s: float, params: ModelParams, rho: float = 1.225,
+               guess=None, tol: float = 1e-10) -> TrimResult:
+    """Steady glide/turn reached from `guess` (a reduced state); raises if none is found."""
+    u = check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
+    z0 = np.asarray(guess if guess is not None else initial_guess(0.15, 0.35, 12.0, params.vehicle.mu),
+                    dtype=float)
+    sol = least_squares(lambda z: reduced_rhs(z, u, params), z0,
+                        jac=lambda z: reduced_jacobian(z, u, params), method="lm",
+                        xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=400)
+    r = float(np.max(np.abs(sol.fun)))
+    if not np.all(np.isfinite(sol.x)) or r > tol * max(1.0, float(np.max(np.abs(sol.x)))) * 1e3:
+        raise ModelInputError(f"no trim found from this guess for delta_a = {delta_a}, delta_s = {delta_s}, "
+                              f"mu = {math.degrees(params.vehicle.mu):.3f} deg (residual {r:.3g})")
+    if abs(sol.x[1]) > 1.5 or abs(sol.x[3]) > 1.5:
+        raise ModelInputError("trim search ended at a pitch angle beyond 86 deg: not a glide")
+    return _analyse(sol.x, u, params, r)
+
+
+def find_trims(delta_a: float, delta_s: float, params: ModelParams, rho: float = 1.225,
+               alphas_deg=(4.0, 8.0, 12.0, 16.0, 22.0, 30.0, 40.0, 50.0, 60.0, 70.0)) -> list[TrimResult]:
+    """All distinct trims found from guesses spread over the angle-of-attack range."""
+    mu = params.vehicle.mu
+    found: list[TrimResult] = []
+    for a_deg in alphas_deg:
+        a = math.radians(a_deg)
+        gamma = a + mu
+        V = 12.0 / max(0.4, math.sqrt(max(math.cos(a), 0.2)))
+        rate = 0.25 * delta_a / 0.24 * math.copysign(1.0, delta_a) if delta_a else 0.0
+        try:
+            tr = solve_trim(delta_a, delta_s, params, rho, initial_guess(a, gamma, V, mu, rate))
+        except ModelInputError:
+            continue
+        if all(abs(tr.alpha_p - o.alpha_p) > 1e-5 or abs(tr.turn_rate - o.turn_rate) > 1e-6
+               for o in found):
+            found.append(tr)
+    found.sort(key=lambda t: t.alpha_p)
+    return found
+
+
+def continue_in_delta_a(delta_a: float, delta_s: float, params: ModelParams, start: TrimResult,
+                        rho: float = 1.225, step: float = 0.01) -> TrimResult:
+    """Follow the trim branch through `start` in delta_a up to `delta_a` (quasi-static
+    application of the asymmetric brake); raises ModelInputError where the branch ends."""
+    n = max(1, int(math.ceil(abs(delta_a - start.delta_a) / step)))
+    z = start.z
+    prev = None
+    for k in range(1, n + 1):
+        da = start.delta_a + (delta_a - start.delta_a) * k / n
+        guess = z if prev is None else 2 * z - prev   # secant predictor
+        res = solve_trim(da, delta_s, params, rho, guess)
+        if prev is not None and abs(res.alpha_p - float(_alpha_of(z, params, da, delta_s, rho))) > 0.1:
+            raise ModelInputError(f"the trim branch jumps at delta_a = {da:.3f} (a fold)")
+        prev, z = z, res.z
+    return res
+
+
+def _alpha_of(z, params, da, ds, rho):
+    return solve_system(full_state(z), (da, ds, 0.0, 0.0, 0.0, rho), params).alpha_p
+
+
+def trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
+         vehicle: Vehicle | None = None, rho: float = 1.225) -> TrimResult:
+    """The trim the vehicle settles in at these controls.
+
+    The straight glide is the stable trim of lowest angle of attack found at delta_s
+    (or the lowest-alpha one if none is stable); a turn follows that glide's branch in
+    delta_a, as a slowly applied asymmetric brake does. Where the branch folds before
+    delta_a is reached, the stable trim found at delta_a (lowest alpha) is returned.
+    """
+    from .vehicle import default_vehicle
+    v = vehicle if vehicle is not None else default_vehicle()
+    if mu is not None:
+        v = v.with_rigging(mu)
+    params = model_params(v)
+    check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
+    glides = find_trims(0.0, delta_s, params, rho)
+    if not glides:
+        raise ModelInputError(f"no straight glide found for delta_s = {delta_s}, "
+                              f"mu = {math.degrees(v.mu):.3f} deg")
+    glide = ([g for g in glides if g.stable] or glides)[0]
+    if delta_a == 0.0:
+        return glide
+    try:
+        return continue_in_delta_a(delta_a, delta_s, params, glide, rho)
+    except ModelInputError:
+        trims = find_trims(delta_a, delta_s, params, rho)
+        if not trims:
+            raise ModelInputError(f"no trim found for delta_a = {delta_a}, delta_s = {delta_s}, "
+                                  f"mu = {math.degrees(v.mu):.3f} deg") from None
+        return ([t for t in trims if t.stable] or trims)[0]

@@ -1,0 +1,320 @@
+"""Vehicle description: loading, validation and the derived quantities the dynamics use.
+
+A vehicle file (TOML) gives every number as ``{ value = ..., unit = "...", source = "..." }``.
+Loading checks the unit of every field against what the field is (angles may be
+"deg" or "rad", per-angle derivatives "1/rad" or "1/deg"), that each value is finite
+and physically plausible, and that the aerodynamic tables are well formed. Errors
+name the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .apparent_mass import ApparentMass, lissaman_brown_per_rho
+from .errors import VehicleFileError
+
+try:  # Python >= 3.11
+    import tomllib as _toml
+except ImportError:  # pragma: no cover - Python 3.10
+    import tomli as _toml
+
+DATA_DIR = Path(__file__).parent / "data"
+DEFAULT_VEHICLE_FILE = DATA_DIR / "toglia135.toml"
+
+_DEG = math.pi / 180.0
+
+# field -> (kind, plausible range in SI, shape); kind decides the accepted units.
+# The ranges are wide (they admit a 1 kg drone parafoil and a 10 t cargo system)
+# but catch unit mistakes: a chord in mm, an angle in rad given as deg, ...
+_SCALAR, _VEC3, _MAT3 = "scalar", "vec3", "mat3"
+_UNITS = {
+    "mass": {"kg": 1.0},
+    "inertia": {"kg m^2": 1.0},
+    "length": {"m": 1.0},
+    "area": {"m^2": 1.0},
+    "volume": {"m^3": 1.0},
+    "angle": {"rad": 1.0, "deg": _DEG},
+    "nondim": {"1": 1.0},
+    "per_angle": {"1/rad": 1.0, "1/deg": 1.0 / _DEG},
+    "stiffness": {"N m/rad": 1.0},
+    "damping": {"N m s/rad": 1.0},
+}
+_FIELDS: dict[str, tuple[str, tuple[float, float], str]] = {
+    "payload.mass": ("mass", (0.1, 2e4), _SCALAR),
+    "payload.inertia": ("inertia", (1e-6, 1e6), _MAT3),
+    "payload.r_cb": ("length", (-20.0, 20.0), _VEC3),
+    "payload.S_b": ("area", (0.0, 100.0), _SCALAR),
+    "payload.CD_b": ("nondim", (0.0, 3.0), _SCALAR),
+    "canopy.mass": ("mass", (0.01, 2e3), _SCALAR),
+    "canopy.inertia": ("inertia", (1e-6, 1e7), _MAT3),
+    "canopy.span": ("length", (0.3, 100.0), _SCALAR),
+    "canopy.chord": ("length", (0.1, 50.0), _SCALAR),
+    "canopy.thickness": ("length", (0.005, 10.0), _SCALAR),
+    "canopy.arc_height": ("length", (0.0, 50.0), _SCALAR),
+    "canopy.area": ("area", (0.05, 5000.0), _SCALAR),
+    "canopy.R_p": ("length", (0.1, 200.0), _SCALAR),
+    "canopy.r_pa": ("length", (-50.0, 50.0), _VEC3),
+    "canopy.enclosed_volume": ("volume", (0.0, 5e4), _SCALAR),
+    "canopy.rigging_angle": ("angle", (-0.5, 0.5), _SCALAR),
+    "joint.yaw_stiffness": ("stiffness", (0.0, 1e6), _SCALAR),
+    "joint.yaw_damping": ("damping", (0.0, 1e6), _SCALAR),
+    "aero.CL_da": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.CD_da": ("nondim", (0.0, 5.0), _SCALAR),
+    "aero.Cm_da": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.CY_beta": ("per_angle", (-5.0, 5.0), _SCALAR),
+    "aero.CY_r": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.CY_da": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.Cl_beta": ("per_angle", (-5.0, 5.0), _SCALAR),
+    "aero.Cl_p": ("nondim", (-10.0, 0.0), _SCALAR),
+    "aero.Cl_r": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.Cl_da": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.Cm_q": ("nondim", (-50.0, 0.0), _SCALAR),
+    "aero.Cn_beta": ("per_angle", (-5.0, 5.0), _SCALAR),
+    "aero.Cn_p": ("nondim", (-5.0, 5.0), _SCALAR),
+    "aero.Cn_r": ("nondim", (-10.0, 0.0), _SCALAR),
+    "aero.Cn_da": ("nondim", (-5.0, 5.0), _SCALAR),
+}
+_TABLE_NAMES = ("CL", "CD", "Cm")
+_TABLE_LEVELS = ("zero", "half", "full")
+
+
+@dataclass(frozen=True)
+class AeroTables:
+    """CL, CD, Cm_c/4 on a strictly increasing alpha grid [rad] at brake levels delta_s."""
+
+    alpha: tuple[float, ...]
+    delta_s: tuple[float, ...]
+    CL: tuple[tuple[float, ...], ...]
+    CD: tuple[tuple[float, ...], ...]
+    Cm: tuple[tuple[float, ...], ...]
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A parafoil-payload vehicle in SI units (angles in rad).
+
+    Frames: NED inertial; payload and canopy body axes x forward, y right, z down.
+    ``r_cb``: joint C -> payload CG, payload axes. ``R_p``: distance joint C ->
+    canopy CG; with the rigging angle mu (positive nose down) the canopy CG sits
+    at r_cp = (-R_p sin mu, 0, -R_p cos mu) in canopy axes. ``r_pa``: canopy CG ->
+    aerodynamic centre, canopy axes.
+    """
+
+    name: str
+    m_b: float
+    I_b: tuple[tuple[float, ...], ...]
+    r_cb: tuple[float, float, float]
+    S_b: float
+    CD_b: float
+    m_s: float                      # canopy structural mass (fabric, lines)
+    I_s: tuple[tuple[float, ...], ...]
+    b: float
+    c: float
+    t: float
+    arc_height: float
+    S_p: float
+    R_p: float
+    r_pa: tuple[float, float, float]
+    V_air: float                    # enclosed air volume
+    mu: float
+    K_yaw: float
+    C_yaw: float
+    CL_da: float
+    CD_da: float
+    Cm_da: float
+    CY_beta: float
+    CY_r: float
+    CY_da: float
+    Cl_beta: float
+    Cl_p: float
+    Cl_r: float
+    Cl_da: float
+    Cm_q: float
+    Cn_beta: float
+    Cn_p: float
+    Cn_r: float
+    Cn_da: float
+    tables: AeroTables
+    sources: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
+
+    # ----- derived -----------------------------------------------------------------
+    @property
+    def r_cp(self) -> tuple[float, float, float]:
+        """Joint C -> canopy CG in canopy axes [m], from R_p and the rigging angle."""
+        return (-self.R_p * math.sin(self.mu), 0.0, -self.R_p * math.cos(self.mu))
+
+    @property
+    def apparent_mass_per_rho(self) -> ApparentMass:
+        return lissaman_brown_per_rho(self.b, self.c, self.t, self.arc_height)
+
+    def with_rigging(self, mu: float) -> "Vehicle":
+        """The same vehicle rigged at angle mu [rad] (positive nose down)."""
+        if not (math.isfinite(mu) and -0.5 <= mu <= 0.5):
+            raise VehicleFileError(f"rigging angle mu = {mu!r} rad is outside [-0.5, 0.5] rad "
+                                   f"(about -28.6..28.6 deg)")
+        return replace(self, mu=float(mu))
+
+    def scaled(self, **factors: float) -> "Vehicle":
+        """A copy with named scalar fields multiplied by factors (model mismatch studies)."""
+        changes = {}
+        for name, f in factors.items():
+            v = getattr(self, name, None)
+            if not isinstance(v, float):
+                raise VehicleFileError(f"cannot scale vehicle field {name!r}: not a scalar parameter")
+            changes[name] = v * float(f)
+        return replace(self, **changes)
+
+    @property
+    def weight(self) -> float:
+        """Weight of the structure carried by the air [N] (the enclosed air is buoyant)."""
+        return (self.m_b + self.m_s) * 9.80665
+
+
+# ----- loading ---------------------------------------------------------------------------
+
+def _get(doc: Mapping[str, Any], dotted: str):
+    node: Any = doc
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            raise VehicleFileError(f"vehicle file: missing field '{dotted}'")
+        node = node[part]
+    return node
+
+
+def _check_number(dotted, v):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise VehicleFileError(f"vehicle file: field '{dotted}' has value {v!r}; expected a finite number")
+    return float(v)
+
+
+def _field(doc, dotted):
+    kind, (lo, hi), shape = _FIELDS[dotted]
+    entry = _get(doc, dotted)
+    if not isinstance(entry, Mapping) or "value" not in entry or "unit" not in entry:
+        raise VehicleFileError(f"vehicle file: field '{dotted}' must be a table "
+                               f"{{ value = ..., unit = \"...\", source = \"...\" }}")
+    if not str(entry.get("source", "")).strip():
+        raise VehicleFileError(f"vehicle file: field '{dotted}' has no source")
+    unit = str(entry["unit"]).strip()
+    accepted = _UNITS[kind]
+    if unit not in accepted:
+        raise VehicleFileError(f"vehicle file: field '{dotted}' has unit {unit!r}; "
+                               f"expected one of {sorted(accepted)}")
+    scale = accepted[unit]
+    raw = entry["value"]
+    if shape == _SCALAR:
+        v = _check_number(dotted, raw) * scale
+        if not (lo <= v <= hi):
+            raise VehicleFileError(f"vehicle file: field '{dotted}' = {raw} {unit} is outside the "
+                                   f"plausible range [{lo}, {hi}] (SI); check the value and unit")
+        return v
+    if shape == _VEC3:
+        if not isinstance(raw, list) or len(raw) != 3:
+            raise VehicleFileError(f"vehicle file: field '{dotted}' must be a list of 3 numbers, got {raw!r}")
+        vec = tuple(_check_number(dotted, x) * scale for x in raw)
+        if any(not (lo <= x <= hi) for x in vec):
+            raise VehicleFileError(f"vehicle file: field '{dotted}' = {raw} {unit} is outside the "
+                                   f"plausible range [{lo}, {hi}] (SI)")
+        return vec
+    # 3x3 inertia: symmetric positive definite, triangle inequality
+    if (not isinstance(raw, list) or len(raw) != 3
+            or any(not isinstance(r, list) or len(r) != 3 for r in raw)):
+        raise VehicleFileError(f"vehicle file: field '{dotted}' must be a 3x3 list of lists, got {raw!r}")
+    mat = np.array([[_check_number(dotted, x) * scale for x in row] for row in raw])
+    if not np.allclose(mat, mat.T, rtol=1e-9, atol=1e-12):
+        raise VehicleFileError(f"vehicle file: field '{dotted}' is not symmetric: {raw}")
+    eig = np.linalg.eigvalsh(mat)
+    if eig.min() <= 0 or not (lo <= eig.max() <= hi):
+        raise VehicleFileError(f"vehicle file: field '{dotted}' has principal moments {eig.tolist()}; "
+                               f"expected positive values within [{lo}, {hi}] kg m^2")
+    d = np.diag(mat)
+    if d[0] > d[1] + d[2] + 1e-9 or d[1] > d[0] + d[2] + 1e-9 or d[2] > d[0] + d[1] + 1e-9:
+        raise VehicleFileError(f"vehicle file: field '{dotted}' violates the triangle inequality of "
+                               f"moments of inertia ({d.tolist()}): no rigid body has these")
+    return tuple(tuple(float(x) for x in row) for row in mat)
+
+
+def _tables(doc) -> AeroTables:
+    t = _get(doc, "aero.tables")
+    if not str(t.get("source", "")).strip():
+        raise VehicleFileError("vehicle file: 'aero.tables' has no source")
+    alpha_deg = _get(doc, "aero.tables.alpha_deg")
+    if not isinstance(alpha_deg, list) or len(alpha_deg) < 2:
+        raise VehicleFileError("vehicle file: 'aero.tables.alpha_deg' must be a list of at least 2 angles")
+    alpha = [_check_number("aero.tables.alpha_deg", a) for a in alpha_deg]
+    for i in range(1, len(alpha)):
+        if not alpha[i] > alpha[i - 1]:
+            raise VehicleFileError(f"vehicle file: 'aero.tables.alpha_deg' is not strictly increasing at "
+                                   f"index {i} ({alpha[i - 1]} then {alpha[i]} deg)")
+    if alpha[0] > -20.0 or alpha[-1] < 80.0:
+        raise VehicleFileError(f"vehicle file: 'aero.tables.alpha_deg' spans {alpha[0]}..{alpha[-1]} deg; "
+                               f"it must cover at least -20..80 deg (through stall)")
+    ds = _get(doc, "aero.tables.delta_s")
+    if ds != [0.0, 0.5, 1.0]:
+        raise VehicleFileError(f"vehicle file: 'aero.tables.delta_s' = {ds!r}; expected [0.0, 0.5, 1.0] "
+                               f"(zero, half and full brake)")
+    out = {}
+    for name in _TABLE_NAMES:
+        rows = []
+        for level in _TABLE_LEVELS:
+            key = f"aero.tables.{name}_{level}"
+            row = _get(doc, key)
+            if not isinstance(row, list) or len(row) != len(alpha):
+                raise VehicleFileError(f"vehicle file: '{key}' must have {len(alpha)} values (one per "
+                                       f"alpha), got {len(row) if isinstance(row, list) else row!r}")
+            rows.append(tuple(_check_number(key, v) for v in row))
+        out[name] = tuple(rows)
+    for level, row in zip(_TABLE_LEVELS, out["CD"]):
+        if min(row) <= 0.0:
+            raise VehicleFileError(f"vehicle file: 'aero.tables.CD_{level}' has a non-positive drag "
+                                   f"coefficient {min(row)}")
+    return AeroTables(alpha=tuple(a * _DEG for a in alpha), delta_s=(0.0, 0.5, 1.0), **out)
+
+
+def vehicle_from_dict(doc: Mapping[str, Any]) -> Vehicle:
+    """Build and validate a Vehicle from the parsed TOML document."""
+    v = {k: _field(doc, k) for k in _FIELDS}
+    sources = {k: str(_get(doc, k).get("source", "")) for k in _FIELDS}
+    tables = _tables(doc)
+    name = str(doc.get("vehicle", {}).get("name", "unnamed"))
+    if v["canopy.thickness"] >= v["canopy.chord"]:
+        raise VehicleFileError(f"vehicle file: canopy.thickness = {v['canopy.thickness']} m is not smaller "
+                               f"than canopy.chord = {v['canopy.chord']} m")
+    if abs(v["canopy.area"] - v["canopy.span"] * v["canopy.chord"]) > 0.5 * v["canopy.area"]:
+        raise VehicleFileError(f"vehicle file: canopy.area = {v['canopy.area']} m^2 is inconsistent with "
+                               f"span x chord = {v['canopy.span'] * v['canopy.chord']} m^2")
+    return Vehicle(
+        name=name, m_b=v["payload.mass"], I_b=v["payload.inertia"], r_cb=v["payload.r_cb"],
+        S_b=v["payload.S_b"], CD_b=v["payload.CD_b"], m_s=v["canopy.mass"], I_s=v["canopy.inertia"],
+        b=v["canopy.span"], c=v["canopy.chord"], t=v["canopy.thickness"],
+        arc_height=v["canopy.arc_height"], S_p=v["canopy.area"], R_p=v["canopy.R_p"],
+        r_pa=v["canopy.r_pa"], V_air=v["canopy.enclosed_volume"], mu=v["canopy.rigging_angle"],
+        K_yaw=v["joint.yaw_stiffness"], C_yaw=v["joint.yaw_damping"],
+        **{k.split(".")[1]: v[k] for k in _FIELDS if k.startswith("aero.")},
+        tables=tables, sources=sources)
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle file (the default vehicle when path is None)."""
+    p = Path(path) if path is not None else DEFAULT_VEHICLE_FILE
+    try:
+        with open(p, "rb") as fh:
+            doc = _toml.load(fh)
+    except FileNotFoundError:
+        raise VehicleFileError(f"vehicle file {str(p)!r} does not exist") from None
+    except _toml.TOMLDecodeError as exc:
+        raise VehicleFileError(f"vehicle file {str(p)!r} is not valid TOML: {exc}") from None
+    try:
+        return vehicle_from_dict(doc)
+    except VehicleFileError as exc:
+        raise VehicleFileError(f"{p}: {exc}") from None
+
+
+def default_vehicle() -> Vehicle:
+    return load_vehicle(None)

@@ -1,0 +1,1 @@
+"""The co-simulation master, scenarios, analyses, campaigns and the command line."""

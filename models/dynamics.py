@@ -413,6 +413,44 @@ def system_matrices(x, u, params: ModelParams):
     return A, np.array(B)
 
 
+class YawAffine(NamedTuple):
+    """r_p_dot = r0 + r_odd * delta_a + r_even * |delta_a| at a state (seed eq. 22).
+
+    r0 = a12 B0, r_odd = a12 B_delta_a (lateral terms), r_even = a12 B_|delta_a|
+    (longitudinal brake terms), a12 the row of A^-1 that gives r_p_dot.
+    """
+
+    r0: float
+    r_odd: float
+    r_even: float
+    a12: np.ndarray
+
+
+def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
+    """The canopy yaw acceleration as an affine function of delta_a (u[0] is ignored).
+
+    B is exactly affine in delta_a for either sign of delta_a (eq. 17 is linear in
+    delta_a and |delta_a|) and A does not depend on delta_a, so three evaluations of B
+    give the terms without a second copy of any equation.
+    """
+    x = np.asarray(x, dtype=float).tolist()
+    u = list(u)
+    u[0] = 0.0
+    A, B0, _k, _a = _assemble_real(x, u, params)
+    u[0] = 1.0
+    _A, Bp, _k, _a = _assemble_real(x, u, params)
+    u[0] = -1.0
+    _A, Bm, _k, _a = _assemble_real(x, u, params)
+    e = np.zeros(12)
+    e[Z_R_P_DOT] = 1.0
+    lu, piv, a12, info = lapack.dgesv(A.T.copy(), e)
+    if info != 0:
+        raise ModelInputError("the 12x12 system of eq. 4 is singular at this state")
+    B0, Bp, Bm = np.array(B0), np.array(Bp), np.array(Bm)
+    return YawAffine(float(a12 @ B0), float(a12 @ (0.5 * (Bp - Bm))),
+                     float(a12 @ (0.5 * (Bp + Bm) - B0)), a12)
+
+
 def rhs_jacobian(t, x, u, params: ModelParams, wrt: str = "x", h: float = 1e-30) -> np.ndarray:
     """Exact Jacobian d f / d x (18x18) or d f / d u (18x6) by complex step."""
     x = np.asarray(x, dtype=float)

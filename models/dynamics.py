@@ -112,10 +112,12 @@ def model_params(vehicle: Vehicle) -> ModelParams:
     Ib = v.I_b
     Is = v.I_s
     tb = v.tables
+    # one flat tuple of scalars: a single unpack gives the hot path all its locals
     packed = (
-        v.m_b, v.m_s, v.V_air, v.r_cb, r_cp, r_ca, v.r_pa,
-        (am.A, am.B, am.C), (am.IA + j_air[0], am.IB + j_air[1], am.IC + j_air[2]),
-        Ib, Is, v.S_b * v.CD_b, v.S_p, v.b, v.c, v.K_yaw, v.C_yaw,
+        v.m_b, v.m_s, v.V_air, *v.r_cb, *r_cp, *r_ca, *v.r_pa,
+        am.A, am.B, am.C, am.IA + j_air[0], am.IB + j_air[1], am.IC + j_air[2],
+        *(e for row in Ib for e in row), *(e for row in Is for e in row),
+        v.S_b * v.CD_b, v.S_p, v.b, v.c, v.K_yaw, v.C_yaw,
         v.CL_da, v.CD_da, v.Cm_da, v.CY_beta, v.CY_r, v.CY_da,
         v.Cl_beta, v.Cl_p, v.Cl_r, v.Cl_da, v.Cm_q, v.Cn_beta, v.Cn_p, v.Cn_r, v.Cn_da,
         tb.alpha, tb.CL, tb.CD, tb.Cm,
@@ -166,9 +168,13 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
 
     def assemble(x, u, P: ModelParams):
         """A (12x12), B (list of 12) of eq. 4, kinematic rates, and auxiliary signals."""
-        (m_b, m_s, V_air, r_cb, r_cp, r_ca, r_pa, mf1, if1, Ib, Is, CDS_b, S_p, span, chord,
-         K_yaw, C_yaw, CL_da, CD_da, Cm_da, CY_beta, CY_r, CY_da, Cl_beta, Cl_p, Cl_r, Cl_da,
-         Cm_q, Cn_beta, Cn_p, Cn_r, Cn_da, t_alpha, t_CL, t_CD, t_Cm) = P.packed
+        (m_b, m_s, V_air, x1, y1, z1, x2, y2, z2, xa, ya, za, xpa, ypa, zpa,
+         mfa, mfb, mfc, ifa, ifb, ifc,
+         Ib00, Ib01, Ib02, Ib10, Ib11, Ib12, Ib20, Ib21, Ib22,
+         Is00, Is01, Is02, Is10, Is11, Is12, Is20, Is21, Is22,
+         CDS_b, S_p, span, chord, K_yaw, C_yaw, CL_da, CD_da, Cm_da, CY_beta, CY_r, CY_da,
+         Cl_beta, Cl_p, Cl_r, Cl_da, Cm_q, Cn_beta, Cn_p, Cn_r, Cn_da,
+         t_alpha, t_CL, t_CD, t_Cm) = P.packed
         (_xn, _ye, _h, php, thp, psp, phb, thb, psb, pp, qp, rp, pb, qb, rb, uc, vc, wc) = x
         da, ds, wn, we, wd, rho = u
 
@@ -199,17 +205,17 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
         tpy = p21 * an + p22 * ae + p23 * ad_
         tpz = p31 * an + p32 * ae + p33 * ad_
         # at the canopy aerodynamic centre
-        ua = tpx + qp * r_ca[2] - rp * r_ca[1]
-        va = tpy + rp * r_ca[0] - pp * r_ca[2]
-        wa = tpz + pp * r_ca[1] - qp * r_ca[0]
+        ua = tpx + qp * za - rp * ya
+        va = tpy + rp * xa - pp * za
+        wa = tpz + pp * ya - qp * xa
         # at the canopy CG (apparent mass)
-        ur = tpx + qp * r_cp[2] - rp * r_cp[1]
-        vr = tpy + rp * r_cp[0] - pp * r_cp[2]
-        wr = tpz + pp * r_cp[1] - qp * r_cp[0]
+        ur = tpx + qp * z2 - rp * y2
+        vr = tpy + rp * x2 - pp * z2
+        wr = tpz + pp * y2 - qp * x2
         # at the payload CG
-        ub = b11 * an + b12 * ae + b13 * ad_ + qb * r_cb[2] - rb * r_cb[1]
-        vb = b21 * an + b22 * ae + b23 * ad_ + rb * r_cb[0] - pb * r_cb[2]
-        wb = b31 * an + b32 * ae + b33 * ad_ + pb * r_cb[1] - qb * r_cb[0]
+        ub = b11 * an + b12 * ae + b13 * ad_ + qb * z1 - rb * y1
+        vb = b21 * an + b22 * ae + b23 * ad_ + rb * x1 - pb * z1
+        wb = b31 * an + b32 * ae + b33 * ad_ + pb * y1 - qb * x1
 
         # ---- canopy aerodynamics (eq. 17-19) ----------------------------------------------
         V = sqrt(ua * ua + va * va + wa * wa)
@@ -254,9 +260,9 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
         MAy = chord * (qS * Cm + 0.5 * hV * chord * Cm_q * qp)
         MAz = span * (qS * (Cn_beta * beta + Cn_da * da) + 0.5 * hV * span * (Cn_p * pp + Cn_r * rp))
         # moment of the aerodynamic force about the canopy CG (AC offset r_pa)
-        MAx += r_pa[1] * FAz - r_pa[2] * FAy
-        MAy += r_pa[2] * FAx - r_pa[0] * FAz
-        MAz += r_pa[0] * FAy - r_pa[1] * FAx
+        MAx += ypa * FAz - zpa * FAy
+        MAy += zpa * FAx - xpa * FAz
+        MAz += xpa * FAy - ypa * FAx
 
         # ---- payload drag on its cross-section --------------------------------------------
         Vb = sqrt(ub * ub + vb * vb + wb * wb)
@@ -265,11 +271,9 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
 
         # ---- mass properties at this density ----------------------------------------------
         m_p = m_s + rho * V_air
-        M1, M2, M3 = rho * mf1[0], rho * mf1[1], rho * mf1[2]          # apparent mass
+        M1, M2, M3 = rho * mfa, rho * mfb, rho * mfc          # apparent mass
         Mp1, Mp2, Mp3 = m_p + M1, m_p + M2, m_p + M3
-        Ip = ((Is[0][0] + rho * if1[0], Is[0][1], Is[0][2]),
-              (Is[1][0], Is[1][1] + rho * if1[1], Is[1][2]),
-              (Is[2][0], Is[2][1], Is[2][2] + rho * if1[2]))
+        Ip00, Ip11, Ip22 = Is00 + rho * ifa, Is11 + rho * ifb, Is22 + rho * ifc
 
         # ---- joint yaw spring/damper about the vertical ------------------------------------
         if K_yaw != 0.0 or C_yaw != 0.0:
@@ -281,17 +285,17 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
 
         # ---- right-hand side B ------------------------------------------------------------
         # payload translation: F_b^A + m_b g Tb e3 - m_b w x (w x r_cb)
-        cx = qb * r_cb[2] - rb * r_cb[1]
-        cy = rb * r_cb[0] - pb * r_cb[2]
-        cz = pb * r_cb[1] - qb * r_cb[0]
+        cx = qb * z1 - rb * y1
+        cy = rb * x1 - pb * z1
+        cz = pb * y1 - qb * x1
         mg = m_b * G0
         B0 = FBx + mg * b13 - m_b * (qb * cz - rb * cy)
         B1 = FBy + mg * b23 - m_b * (rb * cx - pb * cz)
         B2 = FBz + mg * b33 - m_b * (pb * cy - qb * cx)
         # canopy translation: F_p^A + m_s g Tp e3 - M' w x (w x r_cp) + M_F (w x v) - w x (M_F v)
-        cx = qp * r_cp[2] - rp * r_cp[1]
-        cy = rp * r_cp[0] - pp * r_cp[2]
-        cz = pp * r_cp[1] - qp * r_cp[0]
+        cx = qp * z2 - rp * y2
+        cy = rp * x2 - pp * z2
+        cz = pp * y2 - qp * x2
         ex, ey, ez = qp * cz - rp * cy, rp * cx - pp * cz, pp * cy - qp * cx
         wvx, wvy, wvz = qp * wr - rp * vr, rp * ur - pp * wr, pp * vr - qp * ur
         mvx, mvy, mvz = M1 * ur, M2 * vr, M3 * wr
@@ -300,23 +304,21 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
         B4 = FAy + mg * p23 - Mp2 * ey + M2 * wvy - (rp * mvx - pp * mvz)
         B5 = FAz + mg * p33 - Mp3 * ez + M3 * wvz - (pp * mvy - qp * mvx)
         # payload rotation: -w x I_b w + M_j
-        hx = Ib[0][0] * pb + Ib[0][1] * qb + Ib[0][2] * rb
-        hy = Ib[1][0] * pb + Ib[1][1] * qb + Ib[1][2] * rb
-        hz = Ib[2][0] * pb + Ib[2][1] * qb + Ib[2][2] * rb
+        hx = Ib00 * pb + Ib01 * qb + Ib02 * rb
+        hy = Ib10 * pb + Ib11 * qb + Ib12 * rb
+        hz = Ib20 * pb + Ib21 * qb + Ib22 * rb
         B6 = -(qb * hz - rb * hy) + tau * b13
         B7 = -(rb * hx - pb * hz) + tau * b23
         B8 = -(pb * hy - qb * hx) + tau * b33
         # canopy rotation: M_p^A - w x I' w - M_j
-        hx = Ip[0][0] * pp + Ip[0][1] * qp + Ip[0][2] * rp
-        hy = Ip[1][0] * pp + Ip[1][1] * qp + Ip[1][2] * rp
-        hz = Ip[2][0] * pp + Ip[2][1] * qp + Ip[2][2] * rp
+        hx = Ip00 * pp + Is01 * qp + Is02 * rp
+        hy = Is10 * pp + Ip11 * qp + Is12 * rp
+        hz = Is20 * pp + Is21 * qp + Ip22 * rp
         B9 = MAx - (qp * hz - rp * hy) - tau * p13
         B10 = MAy - (rp * hx - pp * hz) - tau * p23
         B11 = MAz - (pp * hy - qp * hx) - tau * p33
 
         # ---- matrix A: the state/density dependent blocks --------------------------------
-        x1, y1, z1 = r_cb
-        x2, y2, z2 = r_cp
         vals = [
             # rows 0-2, cols 6-8: m_b Tb
             m_b * b11, m_b * b12, m_b * b13, m_b * b21, m_b * b22, m_b * b23,
@@ -335,7 +337,7 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
             x1 * b31 - z1 * b11, x1 * b32 - z1 * b12, x1 * b33 - z1 * b13,
             y1 * b11 - x1 * b21, y1 * b12 - x1 * b22, y1 * b13 - x1 * b23,
             # rows 9-11, cols 3-5: I' = I_s + I_air + I_F
-            Ip[0][0], Ip[0][1], Ip[0][2], Ip[1][0], Ip[1][1], Ip[1][2], Ip[2][0], Ip[2][1], Ip[2][2],
+            Ip00, Is01, Is02, Is10, Ip11, Is12, Is20, Is21, Ip22,
             # rows 9-11, cols 9-11: S(r_cp) Tp
             y2 * p31 - z2 * p21, y2 * p32 - z2 * p22, y2 * p33 - z2 * p23,
             z2 * p11 - x2 * p31, z2 * p12 - x2 * p32, z2 * p13 - x2 * p33,

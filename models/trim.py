@@ -185,9 +185,30 @@ def solve_trim(delta_a: float, delta_s: float, params: ModelParams, rho: float =
     u = check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
     z0 = np.asarray(guess if guess is not None else initial_guess(0.15, 0.35, 12.0, params.vehicle.mu),
                     dtype=float)
-    sol = least_squares(lambda z: reduced_rhs(z, u, params), z0,
-                        jac=lambda z: reduced_jacobian(z, u, params), method="lm",
-                        xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=400)
+    # The relative payload yaw dpsi is a neutral direction when nothing resists the payload's
+    # spin about its link (no joint yaw stiffness): first solve with dpsi held at its guess,
+    # which keeps a symmetric glide symmetric; solve for all 14 only if that leaves a residual.
+    free = [i for i in range(14) if i != 4]
+
+    def fun(zf):
+        z = z0.copy()
+        z[free] = zf
+        return reduced_rhs(z, u, params)
+
+    def jac(zf):
+        z = z0.copy()
+        z[free] = zf
+        return reduced_jacobian(z, u, params)[:, free]
+
+    opts = dict(method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=400)
+    sol = least_squares(fun, z0[free], jac=jac, **opts)
+    x_sol = z0.copy()
+    x_sol[free] = sol.x
+    if float(np.max(np.abs(sol.fun))) > 1e-9:
+        sol = least_squares(lambda z: reduced_rhs(z, u, params), x_sol,
+                            jac=lambda z: reduced_jacobian(z, u, params), **opts)
+        x_sol = sol.x
+    sol.x = x_sol
     r = float(np.max(np.abs(sol.fun)))
     if not np.all(np.isfinite(sol.x)) or r > tol * max(1.0, float(np.max(np.abs(sol.x)))) * 1e3:
         raise ModelInputError(f"no trim found from this guess for delta_a = {delta_a}, delta_s = {delta_s}, "

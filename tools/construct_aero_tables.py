@@ -6,8 +6,9 @@ Our own construction, documented here and in the vehicle file:
   CL = CL0 + CLalpha*alpha + CLds*delta_s,
   CD = CD0 + CD_lines + CDalpha2*alpha^2 + CDds*delta_s,
   Cm = Cm0 + Cmalpha*alpha + Cmds*delta_s.
-  CD_lines = 0.05 is added for the suspension lines so that L/D peaks at 3.45,
-  as the seed's Fig. 2 (peak near 3.5).
+  CD_lines = 0.05 is added for the suspension lines: the linear model alone then
+  peaks at L/D = 3.45 (seed Fig. 2: near 3.5); the stall blend below cuts the
+  table's peak to 2.98.
 * Post-stall: a low-aspect-ratio flat plate, CN = CN_max sin(alpha) normal to
   the chord, so CL = CN cos(alpha), CD = CD0 + CD_lines + CN sin(alpha) +
   CDds_post*delta_s, centre of pressure moving from the quarter chord to the
@@ -27,7 +28,7 @@ CONSTRUCTION = {
     "CD0": 0.15, "CDalpha2": 1.0, "CDds": 0.3,         # Toglia & Vendittelli 2010
     "Cm0": 0.018, "Cmalpha": -0.2,                      # Toglia & Vendittelli 2010
     "Cmds": 0.0,                                        # our choice: no data
-    "CD_lines": 0.05,                                   # our choice: L/D peak 3.45 (seed Fig. 2)
+    "CD_lines": 0.05,                                   # our choice: linear L/D peak 3.45 (seed Fig. 2)
     "CN_max": 1.3,                                      # our choice: low-AR plate
     "CDds_post": 0.15,                                  # our choice: half the pre-stall brake drag
     "alpha_stall0_deg": 15.0,                           # our choice

@@ -1,0 +1,330 @@
+"""The 9-DOF model against independent facts: conservation laws, symmetries, published
+apparent-mass values, finite differences, an adaptive solver and the seed's behaviours."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from parafoil_cosim.models import dynamics as dyn
+from parafoil_cosim.models.apparent_mass import lissaman_brown
+from parafoil_cosim.models.errors import ModelInputError
+from parafoil_cosim.models.integrators import integrate_step, simulate
+from parafoil_cosim.models.trim import trim
+from parafoil_cosim.models.vehicle import default_vehicle
+
+G = 9.80665
+RHO0 = 1.225
+
+
+@pytest.fixture(scope="module")
+def vehicle():
+    return default_vehicle()
+
+
+@pytest.fixture(scope="module")
+def params(vehicle):
+    return dyn.model_params(vehicle)
+
+
+@pytest.fixture(scope="module")
+def glide(vehicle):
+    return trim(0.0, 0.0, vehicle=vehicle)
+
+
+def dcm(phi, theta, psi):
+    """NED -> body, 3-2-1 (written independently of the model's scalar code)."""
+    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
+                              math.cos(psi), math.sin(psi))
+    Rx = np.array([[1, 0, 0], [0, cf, sf], [0, -sf, cf]])
+    Ry = np.array([[ct, 0, -st], [0, 1, 0], [st, 0, ct]])
+    Rz = np.array([[cp, sp, 0], [-sp, cp, 0], [0, 0, 1]])
+    return Rx @ Ry @ Rz
+
+
+# ----- apparent mass: published fixtures ---------------------------------------------------
+
+def test_lissaman_brown_reproduces_published_fixture():
+    """Lissaman & Brown AIAA 93-1236 example (notes): b 14.3, c 5.8, t 0.87, arc 2.16 m."""
+    am = lissaman_brown(1.225, 14.3, 5.8, 0.87, 2.16)
+    expected = (9.37, 18.74, 336.4, 4715.0, 435.0, 178.0)
+    for got, want in zip(am, expected):
+        assert got == pytest.approx(want, rel=5e-3)
+
+
+def test_lissaman_brown_toglia_geometry():
+    """Toglia geometry 7 x 3 x 0.3 m, flat: A,B,C = 0.514, 0.088, 42.4 kg; IA,IB,IC = 145.6, 15.0, 2.10."""
+    am = lissaman_brown(1.225, 7.0, 3.0, 0.3, 0.0)
+    expected = (0.514, 0.088, 42.4, 145.6, 15.0, 2.10)
+    for got, want in zip(am, expected):
+        assert got == pytest.approx(want, rel=5e-3)
+
+
+# ----- conservation laws in vacuum -----------------------------------------------------------
+
+def _momenta(x, v):
+    """Total linear momentum, angular momentum about the system CG, and energy with rho = 0."""
+    phip, thp, psp, phb, thb, psb = x[3:9]
+    wp, wb, Vc = np.array(x[9:12]), np.array(x[12:15]), np.array(x[15:18])
+    rC = np.array([x[0], x[1], -x[2]])
+    Tp, Tb = dcm(phip, thp, psp), dcm(phb, thb, psb)
+    r_cp, r_cb = np.array(v.r_cp), np.array(v.r_cb)
+    pos_p, pos_b = rC + Tp.T @ r_cp, rC + Tb.T @ r_cb
+    vel_p, vel_b = Vc + Tp.T @ np.cross(wp, r_cp), Vc + Tb.T @ np.cross(wb, r_cb)
+    m_p, m_b = v.m_s, v.m_b
+    rG = (m_p * pos_p + m_b * pos_b) / (m_p + m_b)
+    L = m_p * vel_p + m_b * vel_b
+    Ip, Ib = np.array(v.I_s), np.array(v.I_b)
+    H = (m_p * np.cross(pos_p - rG, vel_p) + m_b * np.cross(pos_b - rG, vel_b)
+         + Tp.T @ Ip @ wp + Tb.T @ Ib @ wb)
+    E = (0.5 * m_p * vel_p @ vel_p + 0.5 * m_b * vel_b @ vel_b + 0.5 * wp @ Ip @ wp
+         + 0.5 * wb @ Ib @ wb - G * (m_p * pos_p[2] + m_b * pos_b[2]))
+    return L, H, E
+
+
+def test_vacuum_tumble_conserves_angular_momentum_and_energy(params, vehicle):
+    """With rho = 0 (no aerodynamics, no enclosed or apparent air) the two bodies linked at C
+    only feel gravity: the system CG falls at g, the angular momentum about it and the total
+    energy are conserved. This checks every coupling term of the 12x12 system of eq. 4."""
+    x = [0, 0, 1000, 0.3, -0.2, 0.5, -0.4, 0.25, -0.6, 0.8, -0.5, 1.2, -1.0, 0.7, 0.4, 3.0, -2.0, 1.0]
+    u = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # rho = 0 is legal for the unchecked right-hand side
+    L0, H0, E0 = _momenta(x, vehicle)
+    h, t = 0.001, 0.0
+    for _ in range(2000):
+        x = integrate_step(x, u, params, t, h)
+        t += h
+    L1, H1, E1 = _momenta(x, vehicle)
+    m = vehicle.m_s + vehicle.m_b
+    np.testing.assert_allclose(L1 - L0, [0, 0, m * G * t], atol=1e-6 * m * G * t)
+    np.testing.assert_allclose(H1, H0, atol=1e-7 * np.linalg.norm(H0))
+    assert E1 == pytest.approx(E0, rel=1e-8, abs=1e-6)
+
+
+def test_joint_force_is_internal_in_vacuum(params, vehicle):
+    """In vacuum the joint force is what keeps the links rigid; with no rotation and a common
+    free fall it must vanish (both bodies fall at g without pulling on each other)."""
+    x = [0, 0, 1000, 0.1, 0.2, 0.3, -0.1, 0.05, 0.4, 0, 0, 0, 0, 0, 0, 5.0, 1.0, 2.0]
+    sol = dyn.solve_system(x, (0, 0, 0, 0, 0, 0.0), params)
+    np.testing.assert_allclose(sol.F_c, 0.0, atol=1e-9)
+    np.testing.assert_allclose(sol.V_c_dot, [0, 0, G], atol=1e-9)
+
+
+def test_yaw_spring_conserves_angular_momentum(vehicle):
+    """The optional joint yaw spring/damper is an internal torque pair: H is still conserved."""
+    from dataclasses import replace
+    v = replace(vehicle, K_yaw=50.0, C_yaw=5.0)
+    p = dyn.model_params(v)
+    x = [0, 0, 1000, 0.2, -0.1, 0.0, -0.2, 0.1, 0.8, 0.3, 0.2, -0.5, 0.1, -0.2, 1.5, 0, 0, 0]
+    u = [0.0] * 6
+    _, H0, _ = _momenta(x, v)
+    t = 0.0
+    for _ in range(1000):
+        x = integrate_step(x, u, p, t, 0.001)
+        t += 0.001
+    _, H1, _ = _momenta(x, v)
+    np.testing.assert_allclose(H1, H0, atol=1e-7 * np.linalg.norm(H0))
+    # and it does act: the relative yaw rate changed
+    assert abs((x[14] - x[11]) - (1.5 - (-0.5))) > 0.05
+
+
+# ----- solving eq. 4 --------------------------------------------------------------------------
+
+def test_block_system_satisfies_its_equations(params, glide):
+    """The solution z of A z = B really solves the assembled 12x12 system, and A is well posed."""
+    x = glide.state()
+    x[9:15] = [0.1, -0.2, 0.3, -0.1, 0.05, 0.2]
+    A, B = dyn.system_matrices(x, (0.1, 0.3, 1.0, -2.0, 0.5, 1.1), params)
+    z = np.linalg.solve(A, B)
+    sol = dyn.solve_system(x, (0.1, 0.3, 1.0, -2.0, 0.5, 1.1), params)
+    np.testing.assert_allclose(np.concatenate([sol.omega_b_dot, sol.omega_p_dot, sol.V_c_dot, sol.F_c]),
+                               z, rtol=1e-10, atol=1e-9)
+    assert np.linalg.cond(A) < 1e6
+
+
+def test_complex_step_jacobian_matches_finite_differences(params, glide):
+    x = glide.state()
+    x[9:15] = [0.05, -0.02, 0.1, 0.02, 0.01, 0.08]
+    u = np.array([0.1, 0.2, 1.0, -1.0, 0.3, 1.1])
+    J = dyn.rhs_jacobian(0.0, x, u, params)
+    Ju = dyn.rhs_jacobian(0.0, x, u, params, wrt="u")
+    for base, Jx, wrt in ((x, J, "x"), (u, Ju, "u")):
+        Jfd = np.empty_like(Jx)
+        for j in range(len(base)):
+            e = 1e-6 * max(1.0, abs(base[j]))
+            bp, bm = np.array(base, float), np.array(base, float)
+            bp[j] += e
+            bm[j] -= e
+            if wrt == "x":
+                fp, fm = dyn.rhs(0, bp, u, params), dyn.rhs(0, bm, u, params)
+            else:
+                fp, fm = dyn.rhs(0, x, bp, params), dyn.rhs(0, x, bm, params)
+            Jfd[:, j] = (fp - fm) / (2 * e)
+        np.testing.assert_allclose(Jx, Jfd, rtol=1e-5, atol=1e-5 * np.abs(Jx).max())
+
+
+def test_trim_jacobian_matches_finite_differences(params, glide):
+    from parafoil_cosim.models.trim import reduced_jacobian, reduced_rhs
+    u = (0.05, 0.0, 0.0, 0.0, 0.0, RHO0)
+    z = glide.z + 0.01
+    J = reduced_jacobian(z, u, params)
+    Jfd = np.empty_like(J)
+    for j in range(14):
+        e = 1e-6 * max(1.0, abs(z[j]))
+        zp, zm = z.copy(), z.copy()
+        zp[j] += e
+        zm[j] -= e
+        Jfd[:, j] = (reduced_rhs(zp, u, params) - reduced_rhs(zm, u, params)) / (2 * e)
+    np.testing.assert_allclose(J, Jfd, rtol=1e-5, atol=1e-6 * np.abs(J).max())
+
+
+# ----- integrator -----------------------------------------------------------------------------
+
+def test_rk4_converges_at_fourth_order_against_adaptive_solver(params, glide):
+    """RK4 errors at h and h/2 against DOP853 (rtol 1e-12) shrink by 2^4 = 16."""
+    x0 = glide.state()
+    x0[9:15] = [0.2, 0.1, -0.1, -0.3, 0.2, 0.1]     # a disturbed start excites all modes
+    u = (0.1, 0.2, 2.0, -1.0, 0.0, RHO0)
+    T = 2.0
+    ref = solve_ivp(lambda t, x: dyn.rhs(t, x, u, params), (0, T), x0, method="DOP853",
+                    rtol=1e-12, atol=1e-12).y[:, -1]
+    errs = []
+    for h in (0.04, 0.02, 0.01):
+        _, X = simulate(x0, params, T, h, u)
+        errs.append(np.max(np.abs(X[-1] - ref)))
+    assert errs[0] / errs[1] == pytest.approx(16, rel=0.25)
+    assert errs[1] / errs[2] == pytest.approx(16, rel=0.25)
+    assert errs[2] < 1e-5          # m, rad, m/s after 2 s of a disturbed flight
+
+
+# ----- symmetries -----------------------------------------------------------------------------
+
+MIRROR = np.array([1, -1, 1, -1, 1, -1, -1, 1, -1, -1, 1, -1, -1, 1, -1, 1, -1, 1], dtype=float)
+
+
+def test_left_and_right_brake_give_mirrored_trajectories(params, glide):
+    """+delta_a and -delta_a: y, roll, yaw and their rates change sign, nothing else."""
+    x0 = glide.state()
+    _, Xr = simulate(x0, params, 20.0, 0.01, (0.24, 0.0, 0, 0, 0, RHO0))
+    _, Xl = simulate(x0, params, 20.0, 0.01, (-0.24, 0.0, 0, 0, 0, RHO0))
+    np.testing.assert_allclose(Xl, Xr * MIRROR, atol=1e-9)
+    # right brake turns right (seed Fig. 8): positive yaw rate and cross range
+    assert Xr[-1, dyn.IDX["r_p"]] > 0.0
+    assert Xr[:, dyn.IDX["y_e"]].max() > 30.0
+
+
+def test_uniform_wind_is_galilean(params, glide):
+    """In a uniform steady wind the air-relative motion equals the still-air motion and the
+    ground track is offset by wind x time."""
+    W = np.array([3.0, -4.0, 0.5])
+    x_still = glide.state()
+    x_wind = x_still.copy()
+    x_wind[15:18] += W
+    T = 15.0
+    _, Xs = simulate(x_still, params, T, 0.01, (0.12, 0.1, 0, 0, 0, RHO0))
+    t, Xw = simulate(x_wind, params, T, 0.01, (0.12, 0.1, *W, RHO0))
+    offset = np.outer(t, [W[0], W[1], -W[2]])
+    np.testing.assert_allclose(Xw[:, 0:3] - offset, Xs[:, 0:3], atol=1e-8)
+    np.testing.assert_allclose(Xw[:, 3:15], Xs[:, 3:15], atol=1e-10)
+    np.testing.assert_allclose(Xw[:, 15:18] - W, Xs[:, 15:18], atol=1e-10)
+
+
+# ----- steady glide: force balance ------------------------------------------------------------
+
+def test_steady_glide_forces_balance_the_weights(params, vehicle, glide):
+    """In a steady glide the joint force carries the payload's weight less its own drag's
+    vertical share, and the aerodynamic forces carry the structure's weight."""
+    x = glide.state()
+    u = (0.0, 0.0, 0.0, 0.0, 0.0, RHO0)
+    sol = dyn.solve_system(x, u, params)
+    Tp = dcm(*x[3:6])
+    Tb = dcm(*x[6:9])
+    Fa_ned = Tp.T @ sol.F_canopy_aero
+    Fb_ned = Tb.T @ sol.F_payload_aero
+    W_b, W_s = vehicle.m_b * G, vehicle.m_s * G
+    # payload: weight + drag - F_c = 0
+    np.testing.assert_allclose(sol.F_c, Fb_ned + [0, 0, W_b], atol=1e-6 * W_b)
+    assert sol.F_c[2] == pytest.approx(W_b + Fb_ned[2], rel=1e-9)
+    # whole system: aerodynamic forces carry the structural weight (enclosed air is buoyant)
+    np.testing.assert_allclose(Fa_ned + Fb_ned, [0, 0, -(W_b + W_s)], atol=1e-6 * W_b)
+    np.testing.assert_allclose(sol.V_c_dot, 0.0, atol=1e-9)
+
+
+def test_trimmed_glide_stays_trimmed(params, glide):
+    x0 = glide.state()
+    _, X = simulate(x0, params, 30.0, 0.01, (0.0, 0.0, 0, 0, 0, RHO0))
+    np.testing.assert_allclose(X[-1, 3:], x0[3:], atol=1e-7)
+    assert X[-1, 0] == pytest.approx(x0[15] * 30.0, rel=1e-9)
+
+
+# ----- the seed's behaviours at mu = 9 deg ------------------------------------------------------
+
+SEED_TURN_RATE = 15.66  # deg/s, seed Fig. 13 / sec. V
+
+
+def test_zero_brake_glide_is_pre_stall_stable_and_15_to_30_deg(glide):
+    assert glide.stable and not glide.post_stall
+    assert 15.0 < math.degrees(glide.gamma) < 30.0
+    assert 0.0 < math.degrees(glide.alpha_p) < 15.0
+
+
+def test_full_symmetric_brake_trims_post_stall_with_a_steeper_glide(vehicle, glide):
+    full = trim(0.0, 1.0, vehicle=vehicle)
+    assert full.post_stall
+    assert math.degrees(full.gamma) > math.degrees(glide.gamma) + 20.0
+    assert full.airspeed < glide.airspeed
+
+
+def test_full_asymmetric_brake_turns_at_the_seed_rate(vehicle):
+    right = trim(0.24, 0.0, vehicle=vehicle)
+    left = trim(-0.24, 0.0, vehicle=vehicle)
+    assert math.degrees(right.turn_rate) == pytest.approx(SEED_TURN_RATE, rel=0.10)
+    assert math.degrees(left.turn_rate) == pytest.approx(-SEED_TURN_RATE, rel=0.10)
+    assert right.post_stall
+
+
+def test_half_asymmetric_brake_turns_about_half_as_fast_post_stall(vehicle):
+    full = trim(0.24, 0.0, vehicle=vehicle)
+    half = trim(0.12, 0.0, vehicle=vehicle)
+    assert half.turn_rate / full.turn_rate == pytest.approx(0.5, abs=0.1)
+    assert half.post_stall
+    # seed: the half-brake glide slope is only a little less than the full-brake one
+    assert 0.0 < math.degrees(full.gamma - half.gamma) < 8.0
+
+
+def test_small_asymmetric_brake_stays_pre_stall_near_the_zero_brake_glide(vehicle, glide):
+    small = trim(0.05, 0.0, vehicle=vehicle)
+    assert not small.post_stall
+    assert math.degrees(small.gamma) == pytest.approx(math.degrees(glide.gamma), abs=3.0)
+    assert small.turn_rate > 0
+
+
+# ----- bad input --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("u, word", [
+    ((float("nan"), 0, 0, 0, 0, 1.2), "delta_a"),
+    ((0, float("inf"), 0, 0, 0, 1.2), "delta_s"),
+    ((0.3, 0, 0, 0, 0, 1.2), "delta_a"),
+    ((0, -0.1, 0, 0, 0, 1.2), "delta_s"),
+    ((0, 0, 0, float("nan"), 0, 1.2), "wind_e"),
+    ((0, 0, 0, 0, 0, 1225.0), "rho"),
+])
+def test_bad_inputs_are_refused_by_name(u, word):
+    with pytest.raises(ModelInputError, match=word):
+        dyn.check_inputs(u)
+
+
+def test_bad_state_is_refused_by_name(glide):
+    x = glide.state()
+    x[dyn.IDX["q_b"]] = float("nan")
+    with pytest.raises(ModelInputError, match="q_b"):
+        dyn.check_state(x)
+    x = glide.state()
+    x[dyn.IDX["theta_p"]] = math.pi / 2
+    with pytest.raises(ModelInputError, match="theta_p"):
+        dyn.check_state(x)
+
+
+def test_simulate_refuses_bad_inputs_before_stepping(params, glide):
+    with pytest.raises(ModelInputError, match="delta_a"):
+        simulate(glide.state(), params, 1.0, 0.01, (0.5, 0, 0, 0, 0, 1.2))

@@ -163,6 +163,25 @@ def _solve_complex(A, B):
     return z.tolist()
 
 
+def _canopy_aero(qS, hV, ua, wa, span, chord, xpa, ypa, zpa,
+                 CL, CD, CY, Cl, Cm, Cn, CYv, Clv, Cmv, Cnv):
+    """Canopy aerodynamic force (canopy axes) and moment about the canopy CG (eq. 17):
+
+        F = q S [(-CD u + CL w)/V, CY, (-CD w - CL u)/V],  M = q S [b Cl, c Cm, b Cn] + r_pa x F,
+
+    with (u, v, w) the air-relative velocity of the aerodynamic centre, qS = q S and
+    hV = q S / V. The rate terms come separately as C*v = C_rate * V (see the caller).
+    Linear in the coefficients, so the NDI gets the delta_a partials from the same map.
+    """
+    FAx = hV * (-CD * ua + CL * wa)
+    FAy = qS * CY + hV * CYv
+    FAz = hV * (-CD * wa - CL * ua)
+    MAx = span * (qS * Cl + hV * Clv) + ypa * FAz - zpa * FAy
+    MAy = chord * (qS * Cm + hV * Cmv) + zpa * FAx - xpa * FAz
+    MAz = span * (qS * Cn + hV * Cnv) + xpa * FAy - ypa * FAx
+    return FAx, FAy, FAz, MAx, MAy, MAz
+
+
 def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
     """Build the assembly and right-hand side from one source for one number type."""
 
@@ -245,24 +264,17 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
         lo, hi = t0[i] + fa * (t0[i + 1] - t0[i]), t1[i] + fa * (t1[i + 1] - t1[i])
         Cm = lo + fs * (hi - lo)
         dabs = absval(da)
-        CL = CL + CL_da * dabs
-        CD = CD + CD_da * dabs
-        Cm = Cm + Cm_da * dabs
-        # Forces q S [(-CD u + CL w)/V, CY, (-CD w - CL u)/V] written as 0.5 rho S V (...)
-        # and rate terms as 0.25 rho V S b^2 (...): no division by the airspeed.
         hrs = 0.5 * rho * S_p
         qS = hrs * V * V
         hV = hrs * V
-        FAx = hV * (-CD * ua + CL * wa)
-        FAy = qS * (CY_beta * beta + CY_da * da) + 0.5 * hV * span * CY_r * rp
-        FAz = hV * (-CD * wa - CL * ua)
-        MAx = span * (qS * (Cl_beta * beta + Cl_da * da) + 0.5 * hV * span * (Cl_p * pp + Cl_r * rp))
-        MAy = chord * (qS * Cm + 0.5 * hV * chord * Cm_q * qp)
-        MAz = span * (qS * (Cn_beta * beta + Cn_da * da) + 0.5 * hV * span * (Cn_p * pp + Cn_r * rp))
-        # moment of the aerodynamic force about the canopy CG (AC offset r_pa)
-        MAx += ypa * FAz - zpa * FAy
-        MAy += zpa * FAx - xpa * FAz
-        MAz += xpa * FAy - ypa * FAx
+        # rate terms enter as C_Xr * r b / (2V): carried as (C_Xr * r b / 2), multiplied by
+        # 0.5 rho S V instead of q S, so nothing divides by the airspeed
+        FAx, FAy, FAz, MAx, MAy, MAz = _canopy_aero(
+            qS, hV, ua, wa, span, chord, xpa, ypa, zpa,
+            CL + CL_da * dabs, CD + CD_da * dabs, CY_beta * beta + CY_da * da,
+            Cl_beta * beta + Cl_da * da, Cm + Cm_da * dabs, Cn_beta * beta + Cn_da * da,
+            0.5 * span * CY_r * rp, 0.5 * span * (Cl_p * pp + Cl_r * rp),
+            0.5 * chord * Cm_q * qp, 0.5 * span * (Cn_p * pp + Cn_r * rp))
 
         # ---- payload drag on its cross-section --------------------------------------------
         Vb = sqrt(ub * ub + vb * vb + wb * wb)
@@ -348,7 +360,7 @@ def _make_core(sqrt, asin, atan2, sin, cos, tan, absval, solve, complex_step):
         A = Af.reshape(12, 12)
         B = [B0, B1, B2, B3, B4, B5, B6, B7, B8, B9, B10, B11]
         kin = (uc, vc, -wc, php_dot, thp_dot, psp_dot, phb_dot, thb_dot, psb_dot)
-        aux = (alpha, beta, V, (FAx, FAy, FAz), (FBx, FBy, FBz))
+        aux = (alpha, beta, V, (FAx, FAy, FAz), (FBx, FBy, FBz), (qS, hV, ua, wa))
         return A, B, kin, aux
 
     def rhs(t, x, u, P: ModelParams):
@@ -403,7 +415,7 @@ def solve_system(x, u, params: ModelParams) -> SystemSolution:
     x = np.asarray(x, dtype=float).tolist()
     A, B, _kin, aux = _assemble_real(x, list(u), params)
     z = np.array(_solve_real(A, B))
-    alpha, beta, V, fa, fb = aux
+    alpha, beta, V, fa, fb, _q = aux
     return SystemSolution(z[Z_OMEGA_B], z[Z_OMEGA_P], z[Z_VC], z[Z_FC], alpha, beta, V,
                           np.array(fa), np.array(fb))
 
@@ -432,25 +444,33 @@ def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     """The canopy yaw acceleration as an affine function of delta_a (u[0] is ignored).
 
     B is exactly affine in delta_a for either sign of delta_a (eq. 17 is linear in
-    delta_a and |delta_a|) and A does not depend on delta_a, so three evaluations of B
-    give the terms without a second copy of any equation.
+    delta_a and |delta_a|, and the force/moment map `_canopy_aero` is linear in the
+    coefficients) and A does not depend on delta_a: one assembly and one transposed solve
+    give the terms, with no second copy of any equation.
     """
     x = np.asarray(x, dtype=float).tolist()
     u = list(u)
     u[0] = 0.0
-    A, B0, _k, _a = _assemble_real(x, u, params)
-    u[0] = 1.0
-    _A, Bp, _k, _a = _assemble_real(x, u, params)
-    u[0] = -1.0
-    _A, Bm, _k, _a = _assemble_real(x, u, params)
+    A, B0, _k, aux = _assemble_real(x, u, params)
+    qS, hV, ua, wa = aux[5]
+    v = params.vehicle
+    xpa, ypa, zpa = v.r_pa
+    # B_delta_a: the lateral coefficients per unit delta_a, B_|delta_a|: the longitudinal ones;
+    # they enter B only through the canopy force (rows 3-5) and moment (rows 9-11)
+    odd = _canopy_aero(qS, hV, ua, wa, v.b, v.c, xpa, ypa, zpa,
+                       0.0, 0.0, v.CY_da, v.Cl_da, 0.0, v.Cn_da, 0.0, 0.0, 0.0, 0.0)
+    even = _canopy_aero(qS, hV, ua, wa, v.b, v.c, xpa, ypa, zpa,
+                        v.CL_da, v.CD_da, 0.0, 0.0, v.Cm_da, 0.0, 0.0, 0.0, 0.0, 0.0)
     e = np.zeros(12)
     e[Z_R_P_DOT] = 1.0
     lu, piv, a12, info = lapack.dgesv(A.T.copy(), e)
     if info != 0:
         raise ModelInputError("the 12x12 system of eq. 4 is singular at this state")
-    B0, Bp, Bm = np.array(B0), np.array(Bp), np.array(Bm)
-    return YawAffine(float(a12 @ B0), float(a12 @ (0.5 * (Bp - Bm))),
-                     float(a12 @ (0.5 * (Bp + Bm) - B0)), a12)
+    a = a12.tolist()
+    r0 = sum(ai * bi for ai, bi in zip(a, B0))
+    r_odd = sum(a[3 + i] * odd[i] + a[9 + i] * odd[3 + i] for i in range(3))
+    r_even = sum(a[3 + i] * even[i] + a[9 + i] * even[3 + i] for i in range(3))
+    return YawAffine(r0, r_odd, r_even, a12)
 
 
 def rhs_jacobian(t, x, u, params: ModelParams, wrt: str = "x", h: float = 1e-30) -> np.ndarray:

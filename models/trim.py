@@ -173,10 +173,13 @@ def _analyse(z, u, params: ModelParams, residual: float) -> TrimResult:
 
 
 def _stall_angle(params: ModelParams) -> float:
-    """Angle of attack of the zero-brake CL maximum [rad]."""
+    """Angle of attack of the zero-brake stall: the first CL maximum above zero alpha [rad]."""
     t = params.vehicle.tables
-    i = int(np.argmax(t.CL[0]))
-    return t.alpha[i]
+    cl = t.CL[0]
+    for i in range(1, len(cl) - 1):
+        if t.alpha[i] > 0.0 and cl[i] >= cl[i - 1] and cl[i] > cl[i + 1]:
+            return t.alpha[i]
+    return t.alpha[-1]
 
 
 def solve_trim(delta_a: float, delta_s: float, params: ModelParams, rho: float = 1.225,

@@ -180,21 +180,35 @@ def test_trim_jacobian_matches_finite_differences(params, glide):
 
 # ----- integrator -----------------------------------------------------------------------------
 
-def test_rk4_converges_at_fourth_order_against_adaptive_solver(params, glide):
-    """RK4 errors at h and h/2 against DOP853 (rtol 1e-12) shrink by 2^4 = 16."""
-    x0 = glide.state()
-    x0[9:15] = [0.2, 0.1, -0.1, -0.3, 0.2, 0.1]     # a disturbed start excites all modes
-    u = (0.1, 0.2, 2.0, -1.0, 0.0, RHO0)
-    T = 2.0
+def _rk4_errors(x0, u, params, T, steps):
     ref = solve_ivp(lambda t, x: dyn.rhs(t, x, u, params), (0, T), x0, method="DOP853",
                     rtol=1e-12, atol=1e-12).y[:, -1]
     errs = []
-    for h in (0.04, 0.02, 0.01):
-        _, X = simulate(x0, params, T, h, u)
-        errs.append(np.max(np.abs(X[-1] - ref)))
+    for h in steps:
+        x = list(map(float, x0))
+        for k in range(int(round(T / h))):
+            x = integrate_step(x, u, params, k * h, h)
+        errs.append(np.max(np.abs(np.array(x) - ref)))
+    return errs
+
+
+def test_rk4_converges_at_fourth_order_against_adaptive_solver(params):
+    """On a smooth problem (the vacuum tumble: no table kinks) RK4 errors against DOP853
+    (rtol 1e-12) shrink by 2^4 = 16 per halving of the step."""
+    x0 = [0, 0, 1000, 0.3, -0.2, 0.5, -0.4, 0.25, -0.6, 0.8, -0.5, 1.2, -1.0, 0.7, 0.4, 3.0, -2.0, 1.0]
+    errs = _rk4_errors(x0, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0), params, 2.0, (0.04, 0.02, 0.01))
     assert errs[0] / errs[1] == pytest.approx(16, rel=0.25)
     assert errs[1] / errs[2] == pytest.approx(16, rel=0.25)
-    assert errs[2] < 1e-5          # m, rad, m/s after 2 s of a disturbed flight
+
+
+def test_rk4_at_100_hz_matches_adaptive_solver_in_flight(params, glide):
+    """With aerodynamics (piecewise-linear tables, so the order drops at the knots) the
+    100 Hz RK4 flight still agrees with DOP853 to 1e-5 after 2 s of a disturbed start."""
+    x0 = glide.state()
+    x0[9:15] = [0.2, 0.1, -0.1, -0.3, 0.2, 0.1]
+    errs = _rk4_errors(x0, (0.1, 0.2, 2.0, -1.0, 0.0, RHO0), params, 2.0, (0.02, 0.01))
+    assert errs[1] < errs[0]
+    assert errs[1] < 1e-5          # m, rad, m/s
 
 
 # ----- symmetries -----------------------------------------------------------------------------

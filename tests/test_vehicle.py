@@ -47,14 +47,15 @@ def test_tables_in_the_file_are_the_documented_construction():
 
 def test_default_tables_reach_a_lift_to_drag_peak_near_the_seeds():
     """Seed Fig. 2 (axis to 3.5): L/D peaks below 3.5 before the CL maximum, CD keeps
-    rising through stall and CL falls past it."""
+    rising through stall, CL and L/D fall past it."""
     v = load_vehicle()
     cl, cd = v.tables.CL[0], v.tables.CD[0]
     ld = [a / b for a, b in zip(cl, cd)]
-    i_ld, i_cl = ld.index(max(ld)), cl.index(max(cl))
+    i_ld = ld.index(max(ld))
+    i_cl = next(i for i in range(21, len(cl) - 1) if cl[i] > cl[i + 1])    # first CL maximum
     assert 2.5 < max(ld) <= 3.5
     assert i_ld < i_cl
-    assert cl[i_cl + 10] < 0.8 * cl[i_cl]     # 10 deg past the maximum: stalled
+    assert cl[i_cl + 10] < cl[i_cl] and ld[i_cl + 10] < 0.6 * max(ld)   # 10 deg past: stalled
     assert all(b >= a for a, b in zip(cd[20:], cd[21:]))   # 0 .. 80 deg
 
 

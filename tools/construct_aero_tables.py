@@ -11,8 +11,12 @@ Our own construction, documented here and in the vehicle file:
   table's peak to 2.98.
 * Post-stall: a low-aspect-ratio flat plate, CN = CN_max sin(alpha) normal to
   the chord, so CL = CN cos(alpha), CD = CD0 + CD_lines + CN sin(alpha) +
-  CDds_post*delta_s, centre of pressure moving from the quarter chord to the
-  mid chord as alpha goes to 90 deg: Cm_c/4 = -CN * 0.25 * sin(alpha).
+  CDds_post*delta_s, and a centre of pressure moving aft of the quarter chord
+  as alpha grows: Cm_c/4 = -CN * k_cp * sin(alpha), k_cp = 0.55 (so Cm_c/4 reaches
+  -0.97 at 90 deg; the seed's Fig. 2 Cm axis runs to -0.7 at 80 deg). The strong
+  nose-down post-stall moment is what makes the zero-brake deep-stall trim vanish at
+  mu = 9 deg (the seed's Fig. 3-4 show a single zero-brake branch), so the vehicle
+  recovers to the pre-stall glide when a turn ends.
 * The two are blended by a logistic function centred on the stall angle
   alpha_stall(delta_s) = alpha_stall0 - dalpha_stall*delta_s with width w, so
   the coefficients are smooth through stall (trim branches and their folds
@@ -29,7 +33,8 @@ CONSTRUCTION = {
     "Cm0": 0.018, "Cmalpha": -0.2,                      # Toglia & Vendittelli 2010
     "Cmds": 0.0,                                        # our choice: no data
     "CD_lines": 0.05,                                   # our choice: linear L/D peak 3.45 (seed Fig. 2)
-    "CN_max": 1.3,                                      # our choice: low-AR plate
+    "CN_max": 1.8,                                      # our choice: plate normal force
+    "k_cp": 0.55,                                       # our choice: post-stall pitch arm
     "CDds_post": 0.15,                                  # our choice: half the pre-stall brake drag
     "alpha_stall0_deg": 15.0,                           # our choice
     "dalpha_stall_deg": 3.0,                            # our choice: brakes stall earlier
@@ -49,7 +54,7 @@ def coefficients(alpha_deg: float, delta_s: float, k=CONSTRUCTION):
     cn = k["CN_max"] * math.sin(a)
     cl_fp = cn * math.cos(a)
     cd_fp = k["CD0"] + k["CD_lines"] + cn * math.sin(a) + k["CDds_post"] * delta_s
-    cm_fp = -cn * 0.25 * math.sin(a)
+    cm_fp = -cn * k["k_cp"] * math.sin(a)
     a_stall = k["alpha_stall0_deg"] - k["dalpha_stall_deg"] * delta_s
     x = (alpha_deg - a_stall) / k["width_deg"]
     s = 1.0 / (1.0 + math.exp(-x)) if x > -60 else 0.0

@@ -96,6 +96,7 @@ class TrimResult:
     airspeed: float               # canopy airspeed [m/s]
     gamma: float                  # glide angle, positive descending [rad]
     turn_rate: float              # psi_p_dot [rad/s]
+    r_p: float                    # canopy body yaw rate [rad/s] (the NDI's controlled variable)
     phi_p: float                  # canopy bank [rad]
     phi_b: float                  # payload bank [rad]
     theta_p: float
@@ -126,6 +127,7 @@ class TrimResult:
             "alpha_p_deg": math.degrees(self.alpha_p), "beta_p_deg": math.degrees(self.beta_p),
             "airspeed": self.airspeed, "gamma_deg": math.degrees(self.gamma),
             "turn_rate_deg_s": math.degrees(self.turn_rate),
+            "r_p_deg_s": math.degrees(self.r_p),
             "phi_p_deg": math.degrees(self.phi_p), "phi_b_deg": math.degrees(self.phi_b),
             "theta_p_deg": math.degrees(self.theta_p), "theta_b_deg": math.degrees(self.theta_b),
             "descent_rate": self.descent_rate, "ground_speed": self.ground_speed,
@@ -163,7 +165,7 @@ def _analyse(z, u, params: ModelParams, residual: float) -> TrimResult:
     res = TrimResult(
         delta_a=u[0], delta_s=u[1], mu=params.vehicle.mu, rho=u[5], z=np.asarray(z, dtype=float),
         alpha_p=sol.alpha_p, beta_p=sol.beta_p, airspeed=sol.V_a,
-        gamma=math.atan2(wd, vh), turn_rate=d[5], phi_p=x[3], phi_b=x[6], theta_p=x[4],
+        gamma=math.atan2(wd, vh), turn_rate=d[5], r_p=x[11], phi_p=x[3], phi_b=x[6], theta_p=x[4],
         theta_b=x[7], descent_rate=wd, ground_speed=vh, joint_force=sol.F_c,
         eigenvalues=np.sort_complex(lam[~neutral]), neutral_eigenvalues=lam[neutral],
         residual=residual)

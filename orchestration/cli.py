@@ -10,6 +10,7 @@ import argparse
 import json
 import math
 import sys
+from pathlib import Path
 
 from ..models.errors import ModelInputError, VehicleFileError
 
@@ -52,7 +53,8 @@ def _cmd_trim(args) -> int:
         ("airspeed", f"{d['airspeed']:.3f}", "m/s"),
         ("glide angle gamma", f"{d['gamma_deg']:.3f}", "deg"),
         ("descent rate", f"{d['descent_rate']:.3f}", "m/s"),
-        ("turn rate", f"{d['turn_rate_deg_s']:.3f}", "deg/s"),
+        ("turn (heading) rate", f"{d['turn_rate_deg_s']:.3f}", "deg/s"),
+        ("canopy yaw rate r_p", f"{d['r_p_deg_s']:.3f}", "deg/s"),
         ("turn radius", "-" if d["turn_radius"] is None else f"{d['turn_radius']:.1f}", "m"),
         ("bank canopy / payload", f"{d['phi_p_deg']:.3f} / {d['phi_b_deg']:.3f}", "deg"),
         ("pitch canopy / payload", f"{d['theta_p_deg']:.3f} / {d['theta_b_deg']:.3f}", "deg"),
@@ -68,6 +70,60 @@ def _cmd_trim(args) -> int:
     if d["neutral_eigenvalues"]:
         print(f"  neutral modes: {len(d['neutral_eigenvalues'])} (payload spin about its link: "
               f"the joint has no yaw stiffness)")
+    return 0
+
+
+# ----- run -------------------------------------------------------------------------------
+
+def _cmd_run(args) -> int:
+    from .master import CoSimError
+    from .runner import run_scenario
+    from .scenarios import load_scenario
+
+    scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop)
+    try:
+        summary = run_scenario(scenario, Path(args.out), backend=args.backend, fmu_dir=args.fmus,
+                               progress=None if not args.no_progress else False)
+    except CoSimError as exc:
+        print(f"parafoil-cosim run: error: {exc}", file=sys.stderr)
+        print(f"parafoil-cosim run: the result up to the failure is in {args.out}", file=sys.stderr)
+        return 1
+    runs = summary.get("variants", [summary])
+    for s in runs:
+        name = s["scenario"] + (f" [{s['variant']}]" if s.get("variant") else "")
+        line = (f"{name}: {s['stop_reason']} at t = {s['final_time']:.2f} s, flight computed in "
+                f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.0f}x real time, {args.backend} backend)")
+        print(line)
+        td = s.get("touchdown")
+        if td:
+            print(f"  touchdown at ({td['x_n']:.1f}, {td['y_e']:.1f}) m, heading {td['psi_p_deg']:.1f} deg, "
+                  f"miss distance {td['miss_distance']:.1f} m")
+        f = s.get("final")
+        if f:
+            print(f"  final: h = {f['h']:.1f} m, heading {f['psi_p_deg']:.1f} deg, yaw rate "
+                  f"{f['r_p_deg_s_last_5s']:.2f} deg/s (last 5 s), alpha_p {f['alpha_p_deg']:.1f} deg, "
+                  f"gamma {f['gamma_deg']:.1f} deg")
+    print(f"results: {Path(args.out) / 'result.csv' if not scenario.variants else args.out}, "
+          f"{Path(args.out) / 'summary.json'}, {Path(args.out) / 'flight.png'}")
+    return 0
+
+
+def _cmd_scenarios(args) -> int:
+    from .scenarios import builtin_scenarios, load_scenario
+    for name in builtin_scenarios():
+        print(f"{name:18s} {load_scenario(name).description}")
+    return 0
+
+
+def _cmd_export_ssp(args) -> int:
+    from .runner import ensure_fmus
+    from .scenarios import load_scenario
+    from .system import export_ssp
+
+    scenario = load_scenario(args.scenario).with_overrides(args.set)
+    fmus = ensure_fmus(args.fmus, sorted(set(scenario.system.components.values())))
+    out = export_ssp(scenario.system, fmus, Path(args.out), scenario.parameters)
+    print(f"{out}: system {scenario.system.name!r} with the parameters of scenario {scenario.name!r}")
     return 0
 
 
@@ -94,6 +150,47 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vehicle file (TOML); default: the built-in 135 kg vehicle")
     t.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     t.set_defaults(func=_cmd_trim)
+
+    r = sub.add_parser("run", help="run a co-simulation scenario (default: heading-tracking)",
+                       description="Run a named scenario or a scenario file through the FMUs (or the "
+                                   "direct backend); write DIR/result.csv, DIR/summary.json and "
+                                   "DIR/flight.png. Instances: parafoil, wind, controller.")
+    r.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
+                   help="built-in scenario name (see `parafoil-cosim scenarios`) or a TOML file; "
+                        "default heading-tracking")
+    r.add_argument("--out", default="out", metavar="DIR", help="output folder (default ./out)")
+    r.add_argument("--step", type=_finite, default=None, metavar="H",
+                   help="communication step in s (default: the scenario's, 0.01)")
+    r.add_argument("--stop", type=_finite, default=None, metavar="T", help="stop time in s")
+    r.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
+                   help="set a parameter or start value, e.g. wind.profile=B or "
+                        "controller.psi_cmd='30 deg' (repeatable; SI unless a unit is given)")
+    r.add_argument("--backend", choices=("fmu", "direct"), default="fmu",
+                   help="fmu (default): the three FMUs through fmpy; direct: the same models "
+                        "wired in Python, the reference for co-simulation error and FMU overhead")
+    r.add_argument("--fmus", default=None, metavar="DIR",
+                   help="folder with the FMUs (built there if missing); default: a per-version cache")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    sc = sub.add_parser("scenarios", help="list the built-in scenarios",
+                        description="List the built-in scenarios with what each shows.")
+    sc.set_defaults(func=_cmd_scenarios)
+
+    e = sub.add_parser("export-ssp", help="export the system as an SSP file",
+                       description="Write the system (FMUs, connections, a scenario's parameters) as "
+                                   "an SSP 1.0 archive another tool can load.")
+    e.add_argument("--out", required=True, metavar="FILE", help="SSP file to write, e.g. system.ssp")
+    e.add_argument("--scenario", default=None, help="scenario whose parameters to bind (default "
+                                                   "heading-tracking)")
+    e.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE")
+    e.add_argument("--fmus", default=None, metavar="DIR", help="folder with the FMUs")
+    e.set_defaults(func=_cmd_export_ssp)
+
+    from ..fmus.build import add_build_subcommand
+    from ..fmus.host_env import add_fmu_env_subcommand
+    add_build_subcommand(sub)
+    add_fmu_env_subcommand(sub)
     return p
 
 

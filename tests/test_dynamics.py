@@ -290,10 +290,13 @@ def test_full_symmetric_brake_trims_post_stall_with_a_steeper_glide(vehicle, gli
 
 
 def test_full_asymmetric_brake_turns_at_the_seed_rate(vehicle):
+    """Seed Fig. 9/13: the canopy yaw rate r_p of the steady delta_a = 0.24 turn is 15.66 deg/s
+    (the command of its Fig. 13); the heading rate psi_dot = r_p / (cos phi cos theta)."""
     right = trim(0.24, 0.0, vehicle=vehicle)
     left = trim(-0.24, 0.0, vehicle=vehicle)
+    assert math.degrees(right.r_p) == pytest.approx(SEED_TURN_RATE, rel=0.10)
+    assert math.degrees(left.r_p) == pytest.approx(-SEED_TURN_RATE, rel=0.10)
     assert math.degrees(right.turn_rate) == pytest.approx(SEED_TURN_RATE, rel=0.10)
-    assert math.degrees(left.turn_rate) == pytest.approx(-SEED_TURN_RATE, rel=0.10)
     assert right.post_stall
 
 

@@ -1,0 +1,533 @@
+"""Co-simulation components: each model behind a named-variable interface.
+
+A component declares its variables once (`VARIABLES`: name, causality, type, unit,
+range, start, description). The FMU adapters in `fmus/` register exactly these and
+delegate every call here; the master's direct backend steps the same objects without
+FMI. So the FMU interface, the result columns and the direct reference run cannot
+drift apart, and no model logic lives in an adapter.
+
+Life cycle (as an FMI slave): construct -> set parameters/start values ->
+`initialize(t0)` -> repeat { set inputs -> `do_step(t, h)` -> get outputs } .
+`do_step` raises ModelInputError (naming the variable, value and time) on bad input
+or a failed step and leaves the component's state as it was before the step.
+`get_state()`/`set_state()` capture everything as JSON-serialisable plain values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .errors import ModelInputError
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Var:
+    """One variable of a component's interface (SI units)."""
+
+    name: str
+    causality: str                 # "parameter" | "input" | "output"
+    type: str = "Real"             # "Real" | "Integer" | "Boolean" | "String"
+    start: Any = 0.0
+    unit: str = ""                 # SI unit symbol ("1" for dimensionless)
+    description: str = ""
+    min: float | None = None
+    max: float | None = None
+    variability: str | None = None  # default: fixed for parameters, continuous/discrete otherwise
+    display_unit: str | None = None  # e.g. "deg" for angles
+
+    @property
+    def effective_variability(self) -> str:
+        if self.variability:
+            return self.variability
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+
+def _angle(unit):
+    return "deg" if unit == "rad" else ("deg/s" if unit == "rad/s" else None)
+
+
+class Component:
+    """Base class: holds the variable values by name and checks what is set."""
+
+    MODEL_NAME = "Component"
+    VARIABLES: tuple[Var, ...] = ()
+
+    def __init__(self):
+        self._vars = {v.name: v for v in self.VARIABLES}
+        self.values: dict[str, Any] = {v.name: v.start for v in self.VARIABLES}
+        self.time = 0.0
+        self.initialized = False
+
+    # ----- variable access -----
+    def set(self, name: str, value):
+        var = self._vars.get(name)
+        if var is None:
+            raise ModelInputError(f"{self.MODEL_NAME}: no variable named {name!r}")
+        if var.causality == "output":
+            raise ModelInputError(f"{self.MODEL_NAME}: {name} is an output and cannot be set")
+        if self.initialized and var.causality == "parameter" and var.effective_variability == "fixed":
+            raise ModelInputError(f"{self.MODEL_NAME}: parameter {name} is fixed after initialization")
+        self.values[name] = _coerce(self.MODEL_NAME, var, value)
+
+    def get(self, name: str):
+        return self.values[name]
+
+    def names(self, causality: str) -> list[str]:
+        return [v.name for v in self.VARIABLES if v.causality == causality]
+
+    def check_range(self, name: str, value: float, t: float):
+        """Raise ModelInputError if an input is NaN or outside its declared range."""
+        var = self._vars[name]
+        if value != value or value in (math.inf, -math.inf):
+            raise ModelInputError(f"{self.MODEL_NAME}: input {name} = {value} at t = {t:.6g} s is not finite")
+        if (var.min is not None and value < var.min) or (var.max is not None and value > var.max):
+            raise ModelInputError(f"{self.MODEL_NAME}: input {name} = {value} at t = {t:.6g} s is outside "
+                                  f"[{var.min}, {var.max}] {var.unit}")
+
+    # ----- life cycle (overridden) -----
+    def initialize(self, t0: float = 0.0):
+        self.time = float(t0)
+        self.initialized = True
+
+    def do_step(self, t: float, h: float):
+        raise NotImplementedError
+
+    def get_state(self) -> dict:
+        return {"model": self.MODEL_NAME, "time": self.time, "initialized": self.initialized,
+                "values": dict(self.values)}
+
+    def set_state(self, state: dict):
+        if not isinstance(state, dict) or state.get("model") != self.MODEL_NAME:
+            raise ModelInputError(f"{self.MODEL_NAME}: the state is not a {self.MODEL_NAME} state")
+        values = state.get("values")
+        if not isinstance(values, dict) or set(values) != set(self.values):
+            raise ModelInputError(f"{self.MODEL_NAME}: the state's variable set does not match")
+        t = state.get("time")
+        if not isinstance(t, (int, float)) or not math.isfinite(t):
+            raise ModelInputError(f"{self.MODEL_NAME}: the state's time {t!r} is not a finite number")
+        new = {name: _coerce(self.MODEL_NAME, self._vars[name], v) for name, v in values.items()}
+        self.values = new
+        self.time = float(t)
+        self.initialized = bool(state.get("initialized", True))
+
+
+def _coerce(model, var: Var, value):
+    try:
+        if var.type == "Real":
+            if isinstance(value, bool):
+                raise TypeError
+            return float(value)
+        if var.type == "Integer":
+            if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                raise TypeError
+            return int(value)
+        if var.type == "Boolean":
+            if not isinstance(value, (bool, int)) or value not in (0, 1, True, False):
+                raise TypeError
+            return bool(value)
+        return str(value)
+    except (TypeError, ValueError):
+        raise ModelInputError(f"{model}: {var.name} = {value!r} is not a valid {var.type}") from None
+
+
+# ==========================================================================================
+# Parafoil9DOF
+# ==========================================================================================
+
+def _plant_variables():
+    from .dynamics import DELTA_A_MAX, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS
+    v = [
+        Var("mu", "parameter", start=9.0 * DEG, unit="rad", display_unit="deg",
+            min=-0.5, max=0.5, description="rigging angle (positive nose down)"),
+        Var("x0_n", "parameter", start=0.0, unit="m", description="initial position of the joint C, north"),
+        Var("y0_e", "parameter", start=0.0, unit="m", description="initial position of the joint C, east"),
+        Var("h0", "parameter", start=1000.0, unit="m", min=0.0, max=30000.0,
+            description="initial height of the joint C above the ground"),
+        Var("psi0", "parameter", start=0.0, unit="rad", display_unit="deg", min=-2 * math.pi,
+            max=2 * math.pi, description="initial heading of canopy and payload"),
+        Var("start_trimmed", "parameter", type="Boolean", start=True,
+            description="start in the trimmed glide or turn for the start values of delta_a, delta_s "
+                        "and rho (else: level attitude at the start velocity, a release)"),
+        Var("V0", "parameter", start=12.0, unit="m/s", min=0.0, max=100.0,
+            description="initial airspeed along the heading when start_trimmed is false"),
+        Var("n_substeps", "parameter", type="Integer", start=1, min=1, max=1000,
+            description="RK4 sub-steps per communication step"),
+        Var("vehicle_file", "parameter", type="String", start="",
+            description="vehicle file (TOML); empty: the built-in 135 kg vehicle"),
+        Var("delta_a", "input", start=0.0, unit="1", min=-DELTA_A_MAX, max=DELTA_A_MAX,
+            description="asymmetric brake d/c, positive = right brake"),
+        Var("delta_s", "input", start=0.0, unit="1", min=0.0, max=1.0,
+            description="symmetric brake, 0 none .. 1 full"),
+        Var("wind_n", "input", start=0.0, unit="m/s", min=-100.0, max=100.0,
+            description="wind (velocity of the air mass) at the vehicle, north"),
+        Var("wind_e", "input", start=0.0, unit="m/s", min=-100.0, max=100.0,
+            description="wind at the vehicle, east"),
+        Var("wind_d", "input", start=0.0, unit="m/s", min=-100.0, max=100.0,
+            description="wind at the vehicle, down"),
+        Var("rho", "input", start=1.225, unit="kg/m3", min=0.05, max=2.0,
+            description="air density at the vehicle"),
+    ]
+    for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
+        v.append(Var(name, "output", start=0.0, unit=unit, display_unit=_angle(unit), description=desc))
+    v += [
+        Var("alpha_p", "output", unit="rad", display_unit="deg", description="canopy angle of attack"),
+        Var("beta_p", "output", unit="rad", display_unit="deg", description="canopy sideslip angle"),
+        Var("V_a", "output", unit="m/s", description="canopy airspeed"),
+        Var("gamma", "output", unit="rad", display_unit="deg",
+            description="glide angle of the joint C, positive descending"),
+        Var("ground_speed", "output", unit="m/s", description="horizontal speed of the joint C over ground"),
+        Var("F_c_n", "output", unit="N", description="joint force of the payload on the canopy, north"),
+        Var("F_c_e", "output", unit="N", description="joint force of the payload on the canopy, east"),
+        Var("F_c_d", "output", unit="N", description="joint force of the payload on the canopy, down"),
+    ]
+    return tuple(v)
+
+
+class ParafoilComponent(Component):
+    """The 9-DOF parafoil-payload plant (models.dynamics) integrated by RK4."""
+
+    MODEL_NAME = "Parafoil9DOF"
+    VARIABLES = _plant_variables()
+    INPUTS = ("delta_a", "delta_s", "wind_n", "wind_e", "wind_d", "rho")
+    DERIVED = ("alpha_p", "beta_p", "V_a", "gamma", "ground_speed", "F_c_n", "F_c_e", "F_c_d")
+
+    def __init__(self):
+        super().__init__()
+        from .dynamics import STATE_NAMES
+        self.state_names = STATE_NAMES
+        self.x: list[float] = [0.0] * len(STATE_NAMES)
+        self.params = None
+        self._derived_valid = False
+
+    def initialize(self, t0: float = 0.0):
+        from .dynamics import check_inputs, check_state, model_params
+        from .trim import trim
+        from .vehicle import default_vehicle, load_vehicle
+        val = self.values
+        path = val["vehicle_file"].strip()
+        vehicle = load_vehicle(path) if path else default_vehicle()
+        vehicle = vehicle.with_rigging(val["mu"])
+        self.params = model_params(vehicle)
+        u = check_inputs([val[n] for n in self.INPUTS], f"{self.MODEL_NAME} start values")
+        da, ds, wn, we, wd, rho = u
+        if val["start_trimmed"]:
+            tr = trim(da, ds, vehicle=vehicle, rho=rho)
+            x = tr.state(val["x0_n"], val["y0_e"], val["h0"], val["psi0"]).tolist()
+        else:
+            psi = val["psi0"]
+            x = [val["x0_n"], val["y0_e"], val["h0"], 0.0, 0.0, psi, 0.0, 0.0, psi,
+                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, val["V0"] * math.cos(psi), val["V0"] * math.sin(psi), 0.0]
+        # the trim is air-relative: in a wind the joint moves with the air mass as well
+        x[15] += wn
+        x[16] += we
+        x[17] += wd
+        self.x = check_state(x, f"{self.MODEL_NAME} initial state").tolist()
+        self._publish()
+        super().initialize(t0)
+
+    def _publish(self):
+        for name, value in zip(self.state_names, self.x):
+            self.values[name] = value
+        self._derived_valid = False
+
+    def derived(self) -> dict:
+        """alpha_p, beta_p, V_a, gamma, ground speed and joint force at the current state."""
+        from .dynamics import solve_system
+        val = self.values
+        sol = solve_system(self.x, [val[n] for n in self.INPUTS], self.params)
+        un, ve, wd = self.x[15], self.x[16], self.x[17]
+        gs = math.hypot(un, ve)
+        return {"alpha_p": sol.alpha_p, "beta_p": sol.beta_p, "V_a": sol.V_a,
+                "gamma": math.atan2(wd, gs), "ground_speed": gs,
+                "F_c_n": float(sol.F_c[0]), "F_c_e": float(sol.F_c[1]), "F_c_d": float(sol.F_c[2])}
+
+    def get(self, name: str):
+        if name in self.DERIVED and not self._derived_valid:
+            if not self.initialized:
+                return self.values[name]
+            self.values.update(self.derived())
+            self._derived_valid = True
+        return self.values[name]
+
+    def do_step(self, t: float, h: float):
+        from .integrators import integrate_step
+        val = self.values
+        u = [val["delta_a"], val["delta_s"], val["wind_n"], val["wind_e"], val["wind_d"], val["rho"]]
+        for name, value in zip(self.INPUTS, u):
+            if not (self._vars[name].min <= value <= self._vars[name].max):
+                self.check_range(name, value, t)
+        self.x = integrate_step(self.x, u, self.params, t, h, val["n_substeps"])
+        self.time = t + h
+        self._publish()
+
+    def get_state(self) -> dict:
+        s = super().get_state()
+        s["x"] = list(self.x)
+        return s
+
+    def set_state(self, state: dict):
+        x = state.get("x") if isinstance(state, dict) else None
+        if (not isinstance(x, list) or len(x) != len(self.state_names)
+                or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in x)):
+            raise ModelInputError(f"{self.MODEL_NAME}: the state's x is not a list of "
+                                  f"{len(self.state_names)} finite numbers")
+        super().set_state(state)
+        if self.initialized and self.params is None:
+            raise ModelInputError(f"{self.MODEL_NAME}: cannot restore an initialized state into an "
+                                  f"instance that was never initialized")
+        self.x = [float(v) for v in x]
+        self._publish()
+
+
+# ==========================================================================================
+# WindAtmosphere
+# ==========================================================================================
+
+def _wind_variables():
+    from .wind import PROFILE_NAMES, TURBULENCE_LEVELS
+    return (
+        Var("profile", "parameter", type="String", start="calm",
+            description="mean wind profile: " + ", ".join(PROFILE_NAMES)),
+        Var("wind_speed", "parameter", start=0.0, unit="m/s", min=0.0, max=100.0,
+            description="reference speed: the speed of 'constant', W20 (speed at 6.096 m) of 'log'"),
+        Var("wind_from", "parameter", start=0.0, unit="rad", display_unit="deg", min=-2 * math.pi,
+            max=2 * math.pi, description="direction the wind blows from, clockwise from north"),
+        Var("z0", "parameter", start=0.0457, unit="m", min=1e-4, max=10.0,
+            description="surface roughness length of the 'log' profile (0.15 ft terminal phases)"),
+        Var("table_file", "parameter", type="String", start="",
+            description="CSV wind table (height_m, speed_m_s, from_deg) for profile 'table'"),
+        Var("field_elevation", "parameter", start=0.0, unit="m", min=0.0, max=10000.0,
+            description="height of the ground above sea level"),
+        Var("dT", "parameter", start=0.0, unit="K", min=-100.0, max=100.0,
+            description="temperature offset of a non-standard day"),
+        Var("turbulence", "parameter", type="String", start="none",
+            description="Dryden turbulence level: " + ", ".join(TURBULENCE_LEVELS)),
+        Var("seed", "parameter", type="Integer", start=0, min=0, max=2 ** 31 - 1,
+            description="seed of the turbulence random generator"),
+        Var("airspeed", "parameter", start=13.0, unit="m/s", min=0.1, max=200.0,
+            description="nominal airspeed seen by the turbulence filters"),
+        Var("x_n", "input", start=0.0, unit="m", description="position of the vehicle, north"),
+        Var("y_e", "input", start=0.0, unit="m", description="position of the vehicle, east"),
+        Var("h", "input", start=1000.0, unit="m", min=0.0, max=30000.0,
+            description="height of the vehicle above the ground"),
+        Var("wind_n", "output", unit="m/s", description="velocity of the air mass, north"),
+        Var("wind_e", "output", unit="m/s", description="velocity of the air mass, east"),
+        Var("wind_d", "output", unit="m/s", description="velocity of the air mass, down"),
+        Var("rho", "output", start=1.225, unit="kg/m3", description="air density"),
+        Var("T", "output", start=288.15, unit="K", description="air temperature"),
+        Var("p", "output", start=101325.0, unit="Pa", description="air pressure"),
+    )
+
+
+class WindComponent(Component):
+    """Wind and atmosphere at the vehicle (models.wind, models.atmosphere)."""
+
+    MODEL_NAME = "WindAtmosphere"
+    VARIABLES = _wind_variables()
+
+    def __init__(self):
+        super().__init__()
+        self.field = None
+
+    def config(self):
+        from .wind import WindConfig
+        val = self.values
+        profile = val["profile"].strip()
+        p = profile.lower()
+        kw = dict(profile=profile, field_elevation=val["field_elevation"], dT=val["dT"],
+                  turbulence=val["turbulence"].strip() or "none", seed=val["seed"],
+                  airspeed=val["airspeed"])
+        if p in ("constant", "log"):
+            kw["wind_speed"] = val["wind_speed"]
+        if p not in ("calm", "table"):
+            kw["wind_from"] = val["wind_from"]
+        if p == "log":
+            kw["z0"] = val["z0"]
+        if p == "table":
+            kw["table_file"] = val["table_file"]
+        return WindConfig(**kw)
+
+    def initialize(self, t0: float = 0.0):
+        from .wind import WindField
+        self.field = WindField(self.config())
+        self.field.reset(t0=t0)
+        self._publish(*self.field.current_wind(self.values["x_n"], self.values["y_e"], self.values["h"]))
+        super().initialize(t0)
+
+    def _publish(self, wn, we, wd):
+        val = self.values
+        air = self.field.air_data(val["h"])
+        val["wind_n"], val["wind_e"], val["wind_d"] = wn, we, wd
+        val["rho"], val["T"], val["p"] = air.rho, air.T, air.p
+
+    def do_step(self, t: float, h: float):
+        val = self.values
+        for name in ("x_n", "y_e", "h"):
+            self.check_range(name, val[name], t)
+        w = self.field.step(t, h, val["x_n"], val["y_e"], val["h"])
+        self.time = t + h
+        self._publish(*w)
+
+    def get_state(self) -> dict:
+        s = super().get_state()
+        s["field"] = self.field.get_state() if self.field is not None else None
+        return s
+
+    def set_state(self, state: dict):
+        super().set_state(state)
+        f = state.get("field")
+        if f is not None:
+            if self.field is None:
+                from .wind import WindField
+                self.field = WindField(self.config())
+            self.field.set_state(f)
+
+
+# ==========================================================================================
+# NDIController
+# ==========================================================================================
+
+def _controller_variables():
+    from .dynamics import DELTA_A_MAX, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS
+    v = [
+        Var("omega_r", "parameter", start=5.0, unit="rad/s", min=1e-3, max=1e3,
+            description="inner (yaw-rate) loop bandwidth"),
+        Var("omega_psi", "parameter", start=2.0, unit="rad/s", min=1e-3, max=1e3,
+            description="outer (heading) loop bandwidth, below omega_r"),
+        Var("delta_a_max", "parameter", start=DELTA_A_MAX, unit="1", min=1e-3, max=DELTA_A_MAX,
+            description="brake saturation |delta_a| <= delta_a_max"),
+        Var("singular_threshold", "parameter", start=0.01, unit="1", min=1e-6, max=0.999,
+            description="fraction of the nominal control effectiveness below which the inversion "
+                        "is declared singular (proportional fallback)"),
+        Var("onboard_vehicle_file", "parameter", type="String", start="",
+            description="the controller's onboard vehicle file (TOML); empty: the built-in vehicle"),
+        Var("onboard_mu", "parameter", start=9.0 * DEG, unit="rad", display_unit="deg", min=-0.5,
+            max=0.5, description="rigging angle of the onboard model"),
+        Var("onboard_Cn_da_scale", "parameter", start=1.0, unit="1", min=0.01, max=100.0,
+            description="factor on the onboard model's Cn_da (model mismatch studies)"),
+        Var("onboard_Cl_da_scale", "parameter", start=1.0, unit="1", min=0.01, max=100.0,
+            description="factor on the onboard model's Cl_da (model mismatch studies)"),
+        Var("target_n", "parameter", start=0.0, unit="m", description="landing target, north"),
+        Var("target_e", "parameter", start=0.0, unit="m", description="landing target, east"),
+        Var("touchdown_height", "parameter", start=9.1, unit="m", min=0.0, max=1e4,
+            description="height at which the landing ends (9.1 m in the NASA study)"),
+        Var("loiter_radius", "parameter", start=60.0, unit="m", min=1.0, max=1e4,
+            description="radius of the orbit that loses excess height near the target"),
+        Var("height_margin", "parameter", start=10.0, unit="m", min=0.0, max=1e4,
+            description="height planned above the final glide cone, absorbed by S-turns"),
+        Var("mode", "input", type="Integer", start=2, min=0, max=3,
+            description="0 open loop (delta_a_open), 1 yaw-rate command, 2 heading command, 3 guidance"),
+        Var("delta_a_open", "input", start=0.0, unit="1", min=-DELTA_A_MAX, max=DELTA_A_MAX,
+            description="asymmetric brake passed through in open-loop mode 0"),
+        Var("r_cmd", "input", start=0.0, unit="rad/s", display_unit="deg/s", min=-10.0, max=10.0,
+            description="canopy yaw-rate command (mode 1)"),
+        Var("psi_cmd", "input", start=0.0, unit="rad", display_unit="deg", min=-100.0, max=100.0,
+            description="canopy heading command (mode 2)"),
+        Var("delta_s", "input", start=0.0, unit="1", min=0.0, max=1.0,
+            description="symmetric brake the plant flies with"),
+    ]
+    for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
+        v.append(Var(name, "input", start=1000.0 if name == "h" else 0.0, unit=unit,
+                     display_unit=_angle(unit), description="measured " + desc))
+    v += [
+        Var("wind_n", "input", start=0.0, unit="m/s", min=-100.0, max=100.0, description="wind estimate, north"),
+        Var("wind_e", "input", start=0.0, unit="m/s", min=-100.0, max=100.0, description="wind estimate, east"),
+        Var("wind_d", "input", start=0.0, unit="m/s", min=-100.0, max=100.0, description="wind estimate, down"),
+        Var("rho", "input", start=1.225, unit="kg/m3", min=0.05, max=2.0, description="air density estimate"),
+        Var("delta_a", "output", unit="1", min=-DELTA_A_MAX, max=DELTA_A_MAX,
+            description="asymmetric brake command, positive = right brake"),
+        Var("r_cmd_used", "output", unit="rad/s", display_unit="deg/s",
+            description="yaw-rate command of the inner loop"),
+        Var("psi_cmd_used", "output", unit="rad", display_unit="deg",
+            description="heading command of the outer loop (from psi_cmd or the guidance)"),
+        Var("r_p_dot_desired", "output", unit="rad/s2", description="desired canopy yaw acceleration"),
+        Var("saturated", "output", unit="1", description="1 when the brake command is clipped, else 0"),
+        Var("singular", "output", unit="1",
+            description="1 when the inversion is near-singular and the proportional fallback acts, else 0"),
+        Var("guidance_phase", "output", unit="1",
+            description="landing guidance phase (models.guidance.Phase), 0 outside mode 3"),
+        Var("distance_to_target", "output", unit="m", description="horizontal distance to the target"),
+    ]
+    return tuple(v)
+
+
+class ControllerComponent(Component):
+    """The NDI controller (models.controller) with the landing guidance (models.guidance).
+
+    The command is computed in `do_step(t, h)` from the inputs at t and held over the
+    step (zero-order hold), as a sampled controller does.
+    """
+
+    MODEL_NAME = "NDIController"
+    VARIABLES = _controller_variables()
+
+    def __init__(self):
+        super().__init__()
+        from .dynamics import STATE_NAMES
+        self.state_names = STATE_NAMES
+        self.ctrl = None
+
+    def initialize(self, t0: float = 0.0):
+        from .controller import NDIConfig, NDIController
+        from .guidance import LandingConfig, LandingGuidance
+        from .vehicle import default_vehicle, load_vehicle
+        val = self.values
+        path = val["onboard_vehicle_file"].strip()
+        vehicle = load_vehicle(path) if path else default_vehicle()
+        vehicle = vehicle.with_rigging(val["onboard_mu"]).scaled(
+            Cn_da=val["onboard_Cn_da_scale"], Cl_da=val["onboard_Cl_da_scale"])
+        config = NDIConfig(omega_r=val["omega_r"], omega_psi=val["omega_psi"],
+                           delta_a_max=val["delta_a_max"], singular_threshold=val["singular_threshold"])
+        guidance = LandingGuidance(LandingConfig(
+            target_n=val["target_n"], target_e=val["target_e"], touchdown_height=val["touchdown_height"],
+            loiter_radius=val["loiter_radius"], height_margin=val["height_margin"]))
+        self.ctrl = NDIController(config, vehicle, guidance=guidance)
+        mode = val["mode"]
+        if not 0 <= mode <= 3:
+            raise ModelInputError(f"{self.MODEL_NAME}: mode = {mode}; expected 0 open loop, 1 yaw rate, "
+                                  f"2 heading, 3 guidance")
+        # before the first step only the open-loop command is known
+        da = val["delta_a_open"] if mode == 0 else 0.0
+        self.check_range("delta_a_open", val["delta_a_open"], t0)
+        val["delta_a"] = max(-config.delta_a_max, min(config.delta_a_max, da))
+        val["distance_to_target"] = math.hypot(val["x_n"] - val["target_n"], val["y_e"] - val["target_e"])
+        super().initialize(t0)
+
+    def do_step(self, t: float, h: float):
+        val = self.values
+        mode = val["mode"]
+        x = [val[n] for n in self.state_names]
+        out = self.ctrl.command(x, val["delta_s"], (val["wind_n"], val["wind_e"], val["wind_d"]), val["rho"],
+                                mode=mode, delta_a=val["delta_a_open"], r_cmd=val["r_cmd"],
+                                psi_cmd=val["psi_cmd"])
+        val["delta_a"] = out.delta_a
+        val["r_cmd_used"] = out.r_cmd
+        val["psi_cmd_used"] = out.psi_cmd
+        val["r_p_dot_desired"] = out.r_p_dot_desired
+        val["saturated"] = 1.0 if out.saturated else 0.0
+        val["singular"] = 1.0 if out.singular else 0.0
+        g = out.guidance
+        val["guidance_phase"] = float(g.phase) if g is not None else 0.0
+        val["distance_to_target"] = (g.distance_to_target if g is not None else
+                                     math.hypot(x[0] - val["target_n"], x[1] - val["target_e"]))
+        self.time = t + h
+
+    def get_state(self) -> dict:
+        s = super().get_state()
+        s["controller"] = self.ctrl.get_state() if self.ctrl is not None else None
+        return s
+
+    def set_state(self, state: dict):
+        c = state.get("controller") if isinstance(state, dict) else None
+        if c is not None and self.ctrl is None:
+            raise ModelInputError(f"{self.MODEL_NAME}: cannot restore an initialized state into an "
+                                  f"instance that was never initialized")
+        if c is not None:
+            self.ctrl.set_state(c)
+        super().set_state(state)

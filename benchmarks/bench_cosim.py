@@ -1,0 +1,49 @@
+"""Benchmark of the closed loop: the 150 s heading-tracking flight at h = 0.01 s through the
+three FMUs (fmpy master) and through the direct backend, measured in the same run.
+
+Issue 5 targets: at least 100x real time through the FMUs on one core, and FMU overhead
+(FMU wall time / direct wall time) at most 1.5x.
+
+    python benchmarks/bench_cosim.py [--repeat N] [--fmus DIR]
+"""
+
+import argparse
+import statistics
+
+from parafoil_cosim.orchestration.master import StopWhen, run
+from parafoil_cosim.orchestration.runner import ensure_fmus
+from parafoil_cosim.orchestration.scenarios import load_scenario
+
+
+def flight(sc, backend, fmus):
+    res = run(sc.system, backend=backend, fmus=fmus, parameters=sc.parameters, schedules=sc.schedules,
+              t_stop=sc.stop_time, h=sc.step, stop_when=StopWhen(*sc.stop_below), progress=False)
+    return res.wall_time_s, res.final_time
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeat", type=int, default=3, help="flights per backend, alternating (best taken)")
+    ap.add_argument("--fmus", default=None, help="folder with the FMUs (built if missing)")
+    args = ap.parse_args()
+    sc = load_scenario("heading-tracking")
+    fmus = ensure_fmus(args.fmus)
+    walls = {"fmu": [], "direct": []}
+    T = None
+    for _ in range(args.repeat):
+        for backend in ("fmu", "direct"):
+            w, T = flight(sc, backend, fmus)
+            walls[backend].append(w)
+    fmu, direct = min(walls["fmu"]), min(walls["direct"])
+    print(f"heading-tracking, {T:.0f} s flight at h = {sc.step} s ({int(round(T / sc.step))} steps), "
+          f"best of {args.repeat} each, alternating")
+    print(f"  FMU backend:    {fmu:.3f} s wall, {T / fmu:.0f}x real time (target >= 100x); "
+          f"median {statistics.median(walls['fmu']):.3f} s")
+    print(f"  direct backend: {direct:.3f} s wall, {T / direct:.0f}x real time; "
+          f"median {statistics.median(walls['direct']):.3f} s")
+    print(f"  FMU overhead: {fmu / direct:.2f}x (target <= 1.5x); "
+          f"{(fmu - direct) / (T / sc.step) * 1e6:.1f} us per communication step")
+
+
+if __name__ == "__main__":
+    main()

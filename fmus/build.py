@@ -1,0 +1,271 @@
+"""Build the project's FMUs with pythonfmu, each self-contained and uniquely named.
+
+For every FMU the build stages, in a temporary folder:
+
+* the model package (`models/`, Python files and data) copied as the package
+  ``<prefix>_<tag>``, with the adapter base `fmus/common.py` inside it as
+  ``<prefix>_<tag>.fmu_common``;
+* the slave template (e.g. `fmus/parafoil9dof.py`) as the module ``<prefix>_<tag>_slave``,
+  its ``_BUILD = {...}`` line rewritten to name that package;
+* resources: the vehicle as JSON (``vehicle.json``, so the FMU needs no TOML reader)
+  and ``build_info.json``.
+
+``tag`` is the first 8 hex digits of a SHA-256 over everything bundled (sources, data,
+vehicle, FMU name, pythonfmu version): two builds share a name only when they bundle
+identical code, so FMUs built from different sources never collide in one interpreter,
+and an FMU never picks up the host's `parafoil_cosim`. pythonfmu then zips it all under
+``resources/`` (put first on sys.path when the FMU is loaded), adds its binaries, and
+the result is checked with fmpy's validator.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import re
+import shutil
+import sys
+import tempfile
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+HERE = Path(__file__).resolve().parent
+MODELS_DIR = HERE.parent / "models"
+COMMON_FILE = HERE / "common.py"
+_BUILD_LINE = re.compile(r"^_BUILD = \{.*\}$", re.MULTILINE)
+_COPY_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo", ".*")
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    """How to build one FMU: its model identifier, slave template and bundled names."""
+
+    name: str                 # model identifier = slave class name = FMU file stem
+    template: str             # slave template, a file in fmus/
+    prefix: str               # bundled package name prefix (lower case, unique per FMU)
+    needs_vehicle: bool = False
+
+
+FMU_SPECS: dict[str, FmuSpec] = {
+    "Parafoil9DOF": FmuSpec("Parafoil9DOF", "parafoil9dof.py", "pfc_parafoil9dof", needs_vehicle=True),
+}
+
+
+class BuildError(RuntimeError):
+    """The FMU could not be built or does not validate."""
+
+
+def vehicle_document(vehicle_file=None) -> dict:
+    """The parsed vehicle document (TOML or JSON), validated by the model's own loader.
+
+    The FMU resources hold it as JSON (`vehicle_json`) so that the FMU needs no TOML reader.
+    """
+    try:
+        import tomllib as toml
+    except ImportError:  # pragma: no cover - Python 3.10
+        import tomli as toml
+    from ..models.errors import VehicleFileError
+    from ..models.vehicle import DEFAULT_VEHICLE_FILE, vehicle_from_dict
+
+    path = Path(vehicle_file) if vehicle_file is not None else DEFAULT_VEHICLE_FILE
+    try:
+        if path.suffix.lower() == ".json":
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        else:
+            with open(path, "rb") as fh:
+                doc = toml.load(fh)
+    except FileNotFoundError:
+        raise VehicleFileError(f"vehicle file {str(path)!r} does not exist") from None
+    except (ValueError, toml.TOMLDecodeError) as exc:
+        raise VehicleFileError(f"vehicle file {str(path)!r} cannot be read: {exc}") from None
+    try:
+        vehicle_from_dict(doc)   # raises VehicleFileError naming the field
+    except VehicleFileError as exc:
+        raise VehicleFileError(f"{path}: {exc}") from None
+    return doc
+
+
+def vehicle_json(vehicle_file=None) -> bytes:
+    """The vehicle document as the JSON the FMU reads (resources/vehicle.json)."""
+    return json.dumps(vehicle_document(vehicle_file), indent=1, sort_keys=True).encode("utf-8")
+
+
+def _package_files(root: Path) -> list[tuple[str, bytes]]:
+    out = []
+    for f in sorted(root.rglob("*")):
+        rel = f.relative_to(root)
+        if f.is_file() and not any(p == "__pycache__" or p.startswith(".") for p in rel.parts) \
+                and f.suffix not in (".pyc", ".pyo"):
+            out.append((rel.as_posix(), f.read_bytes()))
+    return out
+
+
+def project_version() -> str:
+    """Version of the installed parafoil-cosim distribution (written into the FMUs)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("parafoil-cosim")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a bare checkout
+        return "0+unknown"
+
+
+def bundle_tag(spec: FmuSpec, files: Iterable[tuple[str, bytes]]) -> str:
+    """8 hex digits identifying the bundled content."""
+    import pythonfmu
+
+    h = hashlib.sha256()
+    h.update(f"{spec.name}\0{spec.prefix}\0pythonfmu {pythonfmu.__version__}\0".encode())
+    for name, data in files:
+        h.update(name.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
+    return h.hexdigest()[:8]
+
+
+@contextlib.contextmanager
+def _isolated_import_state(prefix: str):
+    """Undo what pythonfmu's builder leaves behind: sys.path entries and bundled modules."""
+    path = list(sys.path)
+    modules = set(sys.modules)
+    dont_write = sys.dont_write_bytecode
+    sys.dont_write_bytecode = True
+    try:
+        yield
+    finally:
+        sys.dont_write_bytecode = dont_write
+        sys.path[:] = path
+        for name in set(sys.modules) - modules:
+            if name.startswith(prefix):
+                del sys.modules[name]
+
+
+def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validate: bool = True) -> Path:
+    """Build one FMU into out_dir/<name>.fmu and return its path.
+
+    ``vehicle_file``: the built-in vehicle (TOML or JSON; default: the project's
+    135 kg vehicle). ``models_dir``: the model package to bundle (default: the one
+    this module belongs to; tests use a modified copy).
+    """
+    from pythonfmu.builder import FmuBuilder
+
+    if name not in FMU_SPECS:
+        raise BuildError(f"unknown FMU {name!r}; available: {', '.join(FMU_SPECS)}")
+    spec = FMU_SPECS[name]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    models_dir = Path(models_dir) if models_dir is not None else MODELS_DIR
+    if not (models_dir / "__init__.py").is_file():
+        raise BuildError(f"{models_dir} is not the model package (no __init__.py)")
+
+    template = (HERE / spec.template).read_text(encoding="utf-8")
+    if len(_BUILD_LINE.findall(template)) != 1:
+        raise BuildError(f"{spec.template} must contain exactly one line '_BUILD = {{...}}'")
+    common = COMMON_FILE.read_text(encoding="utf-8")
+    if re.search(r"^\s*from \.|^\s*import parafoil_cosim|^\s*from parafoil_cosim", common, re.MULTILINE):
+        raise BuildError("fmus/common.py must import only the standard library and pythonfmu")
+
+    resources: dict[str, bytes] = {}
+    vehicle_name = None
+    if spec.needs_vehicle:
+        doc = vehicle_document(vehicle_file)
+        vehicle_name = str(doc.get("vehicle", {}).get("name", "unnamed"))
+        resources["vehicle.json"] = vehicle_json(vehicle_file)
+
+    files = [("models/" + n, d) for n, d in _package_files(models_dir)]
+    files += [("fmu_common.py", common.encode()), ("template.py", template.encode())]
+    files += sorted(resources.items())
+    version = project_version()
+    files.append(("version", version.encode()))
+    tag = bundle_tag(spec, files)
+    package = f"{spec.prefix}_{tag}"
+    slave_module = f"{package}_slave"
+    build = {"package": package, "common": f"{package}.fmu_common", "tag": tag, "version": version}
+    slave_source = _BUILD_LINE.sub(lambda m: f"_BUILD = {build!r}", template, count=1)
+
+    import pythonfmu
+    info = {"model_identifier": name, "version": version, "package": package,
+            "slave_module": slave_module, "tag": tag,
+            "vehicle": vehicle_name, "pythonfmu": pythonfmu.__version__,
+            "python_built_with": sys.version.split()[0],
+            "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+    resources["build_info.json"] = json.dumps(info, indent=1).encode("utf-8")
+
+    dest = out_dir / f"{name}.fmu"
+    with tempfile.TemporaryDirectory(prefix="pfc_build_") as tmp:
+        stage = Path(tmp)
+        shutil.copytree(models_dir, stage / package, ignore=_COPY_IGNORE)
+        (stage / package / "fmu_common.py").write_text(common, encoding="utf-8")
+        script = stage / f"{slave_module}.py"
+        script.write_text(slave_source, encoding="utf-8")
+        project = [stage / package]
+        for fname, data in resources.items():
+            (stage / fname).write_bytes(data)
+            project.append(stage / fname)
+        with _isolated_import_state(spec.prefix):
+            try:
+                built = FmuBuilder.build_FMU(script, dest=dest, project_files=project)
+            except Exception as exc:
+                raise BuildError(f"pythonfmu could not build {name}: {type(exc).__name__}: {exc}") from exc
+    built = Path(built)
+    _check_archive(built, spec, slave_module)
+    if validate:
+        from fmpy.validation import validate_fmu
+
+        problems = validate_fmu(str(built))
+        if problems:
+            raise BuildError(f"{built} does not validate:\n  " + "\n  ".join(problems))
+    return built
+
+
+def _check_archive(path: Path, spec: FmuSpec, slave_module: str) -> None:
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+        slave = zf.read("resources/slavemodule.txt").decode().strip()
+        md = zf.read("modelDescription.xml").decode()
+    if slave != slave_module:
+        raise BuildError(f"{path}: slavemodule.txt names {slave!r}, expected {slave_module!r}")
+    if f'modelIdentifier="{spec.name}"' not in md:
+        raise BuildError(f"{path}: modelIdentifier is not {spec.name!r}")
+    if f"binaries/linux64/{spec.name}.so" not in names:
+        raise BuildError(f"{path}: no Linux binary binaries/linux64/{spec.name}.so")
+
+
+def build_fmus(out_dir, names=None, *, vehicle_file=None) -> list[Path]:
+    """Build the named FMUs (default: all) into out_dir; returns their paths."""
+    names = list(FMU_SPECS) if names is None else list(names)
+    unknown = [n for n in names if n not in FMU_SPECS]
+    if unknown:
+        raise BuildError(f"unknown FMU(s) {unknown}; available: {', '.join(FMU_SPECS)}")
+    return [build_fmu(n, out_dir, vehicle_file=vehicle_file) for n in names]
+
+
+# ----- command line ------------------------------------------------------------------------
+
+def _cmd_build(args) -> int:
+    t0 = time.perf_counter()
+    try:
+        paths = build_fmus(args.out, args.fmu or None, vehicle_file=args.vehicle)
+    except BuildError as exc:
+        print(f"parafoil-cosim build: error: {exc}", file=sys.stderr)
+        return 2
+    for p in paths:
+        print(f"{p}  ({p.stat().st_size / 1024:.0f} kB)")
+    print(f"built {len(paths)} FMU(s) in {time.perf_counter() - t0:.1f} s; "
+          f"C/C++ hosts: see `parafoil-cosim fmu-env`")
+    return 0
+
+
+def add_build_subcommand(subparsers) -> None:
+    """Add `build --out DIR [--fmu NAME ...] [--vehicle FILE]` to an argparse subparsers object."""
+    p = subparsers.add_parser("build", help="build the FMUs",
+                              description="Build the co-simulation FMUs (self-contained pythonfmu "
+                                          "FMUs; the host needs Python with numpy and scipy).")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--fmu", action="append", choices=sorted(FMU_SPECS), metavar="NAME",
+                   help=f"FMU to build (repeatable; default all: {', '.join(FMU_SPECS)})")
+    p.add_argument("--vehicle", default=None, metavar="FILE",
+                   help="vehicle file (TOML) built into the plant FMU; default: the 135 kg vehicle")
+    p.set_defaults(func=_cmd_build)

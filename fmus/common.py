@@ -1,0 +1,737 @@
+"""Shared base of the pythonfmu slaves: declared variables, rich XML, full FMU state, safe errors.
+
+A slave declares its interface once, as a tuple of `Var` (name, type, causality,
+variability, unit, description, start, limits, dependencies), and implements four
+hooks on `AdapterBase`:
+
+    initialize()          compute the initial internal state from parameters and inputs
+    step(t, h)            advance one communication step (raise to reject it)
+    update_lazy()         fill the outputs declared ``lazy=True`` (computed only when read)
+    internal_state() / restore_internal(d) / validate_internal(d)
+                          the internal state beyond the variables, as JSON-able data
+
+The base class does the rest:
+
+* registers the variables with pythonfmu (value reference = position in the tuple) and
+  keeps every value in one list, so batched get/set are a list comprehension;
+* `to_xml` enriches pythonfmu's bare modelDescription: UnitDefinitions with display
+  units, unit/displayUnit/min/max/nominal on every variable, exact start values
+  (``repr`` of the double; pythonfmu writes 16 digits), Outputs with dependencies,
+  InitialUnknowns, state capabilities, a deterministic GUID;
+* FMU state get/set/serialize without pickle: a snapshot of every value, time, mode,
+  error latches and the slave's internal state; serialized as a fixed header (magic,
+  format version, payload length, SHA-256 of the payload) followed by UTF-8 JSON;
+  bytes are fully validated (they may come from anywhere) before anything is restored;
+* never lets an exception out of an FMI callback. pythonfmu 0.7 turns any exception
+  into fmi2Fatal (and destroys the Python instance; in doStep the message is lost).
+  Instead errors are logged through the FMU logger with fmi2Error status, naming the
+  variable, value and time, and the call that can carry a status (doStep) returns
+  False, which the binary reports as fmi2Discard. Failures of calls that cannot carry
+  a status in pythonfmu (set*, exitInitializationMode, setFMUstate) are latched and
+  reported by the next doStep.
+
+pythonfmu's C layer forwards log messages only when the instance was created with
+loggingOn = true (or fmi2SetDebugLogging enabled it): masters must switch logging on
+to see the reasons of a Discard.
+
+This module imports only the standard library and pythonfmu: the build bundles it
+into each FMU under a name unique to the FMU and build.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import struct
+import traceback
+import uuid
+from dataclasses import dataclass
+from typing import Any, ClassVar, Optional
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+REAL, INTEGER, BOOLEAN, STRING = "Real", "Integer", "Boolean", "String"
+_TYPES = {REAL: Real, INTEGER: Integer, BOOLEAN: Boolean, STRING: String}
+_CAUSALITIES = ("parameter", "input", "output", "local")
+_VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+INT32_MIN, INT32_MAX = -2 ** 31, 2 ** 31 - 1
+
+# name -> (base-unit exponents, ((display unit, factor, offset), ...)); display = factor * value + offset
+UNIT_DEFINITIONS: dict[str, tuple[dict[str, int], tuple[tuple[str, float, float], ...]]] = {
+    "1": ({}, ()),
+    "s": ({"s": 1}, ()),
+    "m": ({"m": 1}, (("km", 1e-3, 0.0), ("ft", 1.0 / 0.3048, 0.0))),
+    "m/s": ({"m": 1, "s": -1}, (("km/h", 3.6, 0.0), ("kn", 3600.0 / 1852.0, 0.0))),
+    "m/s2": ({"m": 1, "s": -2}, ()),
+    "rad": ({"rad": 1}, (("deg", 180.0 / math.pi, 0.0),)),
+    "rad/s": ({"rad": 1, "s": -1}, (("deg/s", 180.0 / math.pi, 0.0),)),
+    "rad/s2": ({"rad": 1, "s": -2}, (("deg/s2", 180.0 / math.pi, 0.0),)),
+    "kg": ({"kg": 1}, ()),
+    "kg/m3": ({"kg": 1, "m": -3}, ()),
+    "N": ({"kg": 1, "m": 1, "s": -2}, ()),
+    "N.m": ({"kg": 1, "m": 2, "s": -2}, ()),
+    "Pa": ({"kg": 1, "m": -1, "s": -2}, (("hPa", 0.01, 0.0),)),
+    "K": ({"K": 1}, (("degC", 1.0, -273.15),)),
+}
+
+# FMU state serialization: header = magic, format version, reserved, payload length, SHA-256(payload)
+STATE_MAGIC = b"PFCFMUST"
+STATE_FORMAT_VERSION = 1
+STATE_HEADER = struct.Struct("<8sHHI32s")
+STATE_MAX_PAYLOAD = 4 * 1024 * 1024
+MAX_MESSAGE = 4096
+
+INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initialization", "stepping", "terminated"
+_MODES = (INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED)
+
+
+class StepRejected(Exception):
+    """Raised by a slave hook for an expected refusal; the message is logged as it is."""
+
+
+@dataclass(frozen=True)
+class Var:
+    """One FMI scalar variable, declared once; everything else is derived from it.
+
+    ``depends_on``: inputs an output depends on directly within a step (ModelStructure/
+    Outputs): () = no direct feedthrough, None = attribute left out (all inputs).
+    ``init_depends_on``: knowns (inputs, parameters) a calculated output depends on in
+    Initialization Mode (InitialUnknowns); None = attribute left out (all knowns).
+    ``lazy``: a Real output computed by `update_lazy` only when it is read.
+    """
+
+    name: str
+    type: str
+    causality: str
+    variability: str
+    description: str
+    start: Any = None
+    unit: Optional[str] = None
+    display_unit: Optional[str] = None
+    min: Optional[float] = None
+    max: Optional[float] = None
+    nominal: Optional[float] = None
+    depends_on: Optional[tuple[str, ...]] = None
+    init_depends_on: Optional[tuple[str, ...]] = None
+    lazy: bool = False
+
+    @property
+    def initial(self) -> Optional[str]:
+        if self.causality == "input":
+            return None                      # FMI 2.0: no initial attribute on inputs
+        if self.causality == "output":
+            return "calculated" if self.start is None else "exact"
+        return "exact"
+
+    @property
+    def needs_start(self) -> bool:
+        return self.causality in ("input", "parameter") or self.initial == "exact"
+
+    def check(self) -> None:
+        """Raise ValueError if the declaration is inconsistent (called once per class)."""
+        where = f"variable {self.name!r}"
+        if self.type not in _TYPES:
+            raise ValueError(f"{where}: type {self.type!r} is not one of {sorted(_TYPES)}")
+        if self.causality not in _CAUSALITIES:
+            raise ValueError(f"{where}: causality {self.causality!r} is not one of {_CAUSALITIES}")
+        if self.variability not in _VARIABILITIES:
+            raise ValueError(f"{where}: variability {self.variability!r} is not one of {_VARIABILITIES}")
+        if not self.description.strip():
+            raise ValueError(f"{where}: no description")
+        if self.type == REAL and self.unit is None:
+            raise ValueError(f"{where}: a Real needs a unit (use '1' for dimensionless)")
+        if self.unit is not None and self.unit not in UNIT_DEFINITIONS:
+            raise ValueError(f"{where}: unit {self.unit!r} is not in UNIT_DEFINITIONS")
+        if self.display_unit is not None and self.display_unit not in [
+                d[0] for d in UNIT_DEFINITIONS[self.unit][1]]:
+            raise ValueError(f"{where}: display unit {self.display_unit!r} is not defined for {self.unit!r}")
+        if self.type != REAL and self.variability == "continuous":
+            raise ValueError(f"{where}: only Reals can be continuous")
+        if self.causality == "parameter" and self.variability not in ("fixed", "tunable"):
+            raise ValueError(f"{where}: a parameter is fixed or tunable")
+        if self.causality == "input" and self.variability not in ("discrete", "continuous"):
+            raise ValueError(f"{where}: an input is discrete or continuous")
+        if self.needs_start and self.start is None:
+            raise ValueError(f"{where}: needs a start value")
+        if self.start is not None:
+            _check_type(self.type, self.start, where)
+            if self.type in (REAL, INTEGER):
+                if self.min is not None and self.start < self.min:
+                    raise ValueError(f"{where}: start {self.start} < min {self.min}")
+                if self.max is not None and self.start > self.max:
+                    raise ValueError(f"{where}: start {self.start} > max {self.max}")
+        if (self.min is not None or self.max is not None) and self.type not in (REAL, INTEGER):
+            raise ValueError(f"{where}: min/max only for Real and Integer")
+        if self.lazy and not (self.type == REAL and self.causality == "output"):
+            raise ValueError(f"{where}: only Real outputs can be lazy")
+        if self.causality != "output" and (self.depends_on is not None or self.init_depends_on is not None):
+            raise ValueError(f"{where}: dependencies are declared on outputs only")
+
+    def in_range(self, value) -> bool:
+        if self.type not in (REAL, INTEGER):
+            return True
+        if value != value:
+            return False
+        return (self.min is None or value >= self.min) and (self.max is None or value <= self.max)
+
+    def range_text(self) -> str:
+        lo = "-inf" if self.min is None else repr(self.min)
+        hi = "inf" if self.max is None else repr(self.max)
+        u = f" {self.unit}" if self.unit and self.unit != "1" else ""
+        return f"[{lo}, {hi}]{u}"
+
+
+def _check_type(kind: str, value, where: str) -> None:
+    if kind == REAL:
+        ok = isinstance(value, float)
+    elif kind == INTEGER:
+        ok = isinstance(value, int) and not isinstance(value, bool) and INT32_MIN <= value <= INT32_MAX
+    elif kind == BOOLEAN:
+        ok = isinstance(value, bool)
+    else:
+        ok = isinstance(value, str)
+    if not ok:
+        raise ValueError(f"{where}: value {value!r} is not a valid {kind}")
+
+
+def _fmt(value: float) -> str:
+    """A double as the shortest text that reads back to the same double."""
+    return repr(float(value))
+
+
+class InvalidState:
+    """What `_fmu_state_from_bytes` returns for bytes that are not a valid state of this FMU."""
+
+    __slots__ = ("reason",)
+
+    def __init__(self, reason: str):
+        self.reason = reason[:MAX_MESSAGE]
+
+
+class AdapterBase(Fmi2Slave):
+    """Base of the project's slaves. Subclasses set the class attributes below and the hooks."""
+
+    VARIABLES: ClassVar[tuple[Var, ...]] = ()
+    MODEL_IDENTIFIER: ClassVar[str] = ""        # defaults to the class name
+    BUNDLE: ClassVar[str] = "source"            # bundle package name; makes the GUID
+    INTERNAL_VERSION: ClassVar[int] = 1         # bump when internal_state() changes layout
+    CAPABILITIES: ClassVar[dict[str, str]] = {
+        "canHandleVariableCommunicationStepSize": "true",
+        "canInterpolateInputs": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUstate": "true",
+        "canSerializeFMUstate": "true",
+        "canNotUseMemoryManagementFunctions": "true",
+        "needsExecutionTool": "true",   # Python with numpy and scipy
+    }
+    generation_tool: ClassVar[str] = "parafoil-cosim"
+
+    # derived per class by __init_subclass__
+    _SPEC: ClassVar[tuple[Var, ...]]
+    _VR: ClassVar[dict[str, int]]
+    _LAYOUT: ClassVar[str]
+    _REAL_VRS: ClassVar[frozenset]
+    _LAZY_VRS: ClassVar[frozenset]
+    _STEP_SETTABLE: ClassVar[dict[str, frozenset]]
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if not cls.VARIABLES:
+            return
+        names = [v.name for v in cls.VARIABLES]
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise ValueError(f"{cls.__name__}: duplicate variable names {dup}")
+        for v in cls.VARIABLES:
+            v.check()
+        vr = {v.name: i for i, v in enumerate(cls.VARIABLES)}
+        for v in cls.VARIABLES:
+            for dep in v.depends_on or ():
+                if dep not in vr or cls.VARIABLES[vr[dep]].causality != "input":
+                    raise ValueError(f"{cls.__name__}: output {v.name} depends on {dep!r}, not an input")
+            for dep in v.init_depends_on or ():
+                if dep not in vr or cls.VARIABLES[vr[dep]].causality not in ("input", "parameter"):
+                    raise ValueError(f"{cls.__name__}: initial dependency {dep!r} of {v.name} is "
+                                     f"not an input or parameter")
+        cls._SPEC = tuple(cls.VARIABLES)
+        cls._VR = vr
+        if not cls.MODEL_IDENTIFIER:
+            cls.MODEL_IDENTIFIER = cls.__name__
+        layout = json.dumps([cls.MODEL_IDENTIFIER, cls.INTERNAL_VERSION,
+                             [(v.name, v.type, v.causality, v.variability) for v in cls.VARIABLES]])
+        cls._LAYOUT = hashlib.sha256(layout.encode()).hexdigest()[:16]
+        cls._REAL_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == REAL)
+        cls._LAZY_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.lazy)
+        cls._STEP_SETTABLE = {
+            kind: frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == kind and (
+                v.causality == "input" or (v.causality == "parameter" and v.variability == "tunable")))
+            for kind in _TYPES}
+
+    # ------------------------------------------------------------------ lifecycle ----
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        cls = type(self)
+        self.modelName = cls.MODEL_IDENTIFIER
+        self.guid = uuid.uuid5(uuid.NAMESPACE_URL, f"urn:parafoil-cosim:{cls.MODEL_IDENTIFIER}:"
+                                                   f"{cls.BUNDLE}:{cls._LAYOUT}")
+        self._values: list = [_initial_value(v) for v in cls._SPEC]
+        self.time: float = 0.0
+        self._mode = INSTANTIATED
+        self._failed: Optional[str] = None     # persistent: until a successful (re)initialization/restore
+        self._pending: Optional[str] = None    # one-shot: reported by the next doStep
+        self._lazy_dirty = True
+        self._init_dirty = True
+        for i, v in enumerate(cls._SPEC):
+            self.register_variable(self._make_pythonfmu_var(i, v), nested=False)
+
+    def _make_pythonfmu_var(self, i: int, v: Var):
+        values = self._values
+
+        def getter():
+            return values[i]
+
+        settable = v.causality in ("input", "parameter")
+        kwargs = dict(causality=Fmi2Causality[v.causality], variability=Fmi2Variability[v.variability],
+                      description=v.description, getter=getter,
+                      setter=(lambda value: self._set_one(i, value)) if settable else None)
+        if v.initial is not None and v.causality != "parameter":
+            kwargs["initial"] = Fmi2Initial[v.initial]
+        return _TYPES[v.type](v.name, start=v.start, **kwargs)
+
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        try:
+            self.time = float(start_time)
+        except Exception as exc:  # noqa: BLE001 - never raise into the FMI layer
+            self._fail(f"setupExperiment: start time {start_time!r} is not a number ({exc})")
+
+    def enter_initialization_mode(self):
+        self._mode = INITIALIZATION
+
+    def exit_initialization_mode(self):
+        self._ensure_initial_state()
+        self._mode = STEPPING
+        self._lazy_dirty = True
+
+    def terminate(self):
+        self._mode = TERMINATED
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._mode is not STEPPING or self._failed is not None or self._pending is not None:
+            return self._refuse_step(current_time)
+        try:
+            self.step(current_time, step_size)
+        except Exception as exc:  # noqa: BLE001 - must not reach pythonfmu (fatal, message lost)
+            self._log_exception(f"doStep at t = {current_time!r} s (h = {step_size!r} s) discarded", exc)
+            return False
+        self.time = current_time + step_size
+        self._lazy_dirty = True
+        return True
+
+    def _refuse_step(self, t) -> bool:
+        if self._pending is not None:
+            msg, self._pending = self._pending, None
+            self.log_error(f"doStep at t = {t!r} s discarded: {msg}")
+        elif self._failed is not None:
+            self.log_error(f"doStep at t = {t!r} s discarded: {self._failed}")
+        else:
+            self.log_error(f"doStep at t = {t!r} s called in mode {self._mode!r}; "
+                           f"expected after exitInitializationMode and before terminate")
+        return False
+
+    def _ensure_initial_state(self) -> None:
+        if not self._init_dirty:
+            return
+        self._init_dirty = False
+        self._lazy_dirty = True
+        try:
+            self._check_parameters()
+            self.initialize()
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"initialization failed: {_describe(exc)}")
+            return
+        self._failed = None
+
+    def _check_parameters(self) -> None:
+        for i, v in enumerate(self._SPEC):
+            if v.causality == "parameter" and not v.in_range(self._values[i]):
+                raise StepRejected(f"parameter {v.name} = {self._values[i]!r} is outside {v.range_text()}")
+
+    # ------------------------------------------------------------------ hooks ----
+
+    def initialize(self) -> None:
+        """Compute the initial internal state from parameters and input start values."""
+
+    def step(self, t: float, h: float) -> None:
+        """Advance from t to t + h; raise (StepRejected, ValueError, ...) to discard the step."""
+        raise StepRejected(f"{type(self).__name__} does not implement step()")
+
+    def update_lazy(self) -> None:
+        """Write the current values of the lazy outputs into self._values."""
+
+    def internal_state(self) -> dict:
+        """JSON-able copy of the internal state beyond the variables (fresh lists)."""
+        return {}
+
+    def restore_internal(self, internal: dict) -> None:
+        """Restore what internal_state() returned (already validated by validate_internal)."""
+
+    @classmethod
+    def validate_internal(cls, internal) -> dict:
+        """Check untrusted internal state (from bytes); return it normalised or raise ValueError."""
+        if internal != {}:
+            raise ValueError("unexpected internal state")
+        return {}
+
+    # ------------------------------------------------------------------ logging ----
+
+    def log_error(self, msg: str) -> None:
+        self.log(_printf_safe(msg), status=Fmi2Status.error, category="logStatusError")
+
+    def log_warning(self, msg: str) -> None:
+        self.log(_printf_safe(msg), status=Fmi2Status.warning, category="logStatusWarning")
+
+    def _fail(self, msg: str) -> None:
+        """Log an error and latch it: every doStep is discarded until re-initialization/restore."""
+        self._failed = msg[:MAX_MESSAGE]
+        self.log_error(msg)
+
+    def _reject(self, msg: str) -> None:
+        """Log an error and discard the next doStep (the rejected call could not return a status)."""
+        self._pending = msg[:MAX_MESSAGE]
+        self.log_error(msg)
+
+    def _log_exception(self, context: str, exc: BaseException) -> None:
+        self.log_error(f"{context}: {_describe(exc)}")
+
+    # ------------------------------------------------------------------ get/set ----
+
+    def get_real(self, vrs):
+        if self._mode is INITIALIZATION and self._init_dirty:
+            self._ensure_initial_state()
+        if self._lazy_dirty and not self._LAZY_VRS.isdisjoint(vrs):
+            self._refresh_lazy()
+        try:
+            if self._REAL_VRS.issuperset(vrs):
+                values = self._values
+                return [values[i] for i in vrs]
+        except TypeError:
+            pass
+        return self._get_checked(vrs, REAL)
+
+    def get_integer(self, vrs):
+        return self._get_checked(vrs, INTEGER)
+
+    def get_boolean(self, vrs):
+        return self._get_checked(vrs, BOOLEAN)
+
+    def get_string(self, vrs):
+        return self._get_checked(vrs, STRING)
+
+    def _get_checked(self, vrs, kind):
+        if self._mode is INITIALIZATION and self._init_dirty:
+            self._ensure_initial_state()
+        if self._lazy_dirty and not self._LAZY_VRS.isdisjoint(vrs):
+            self._refresh_lazy()
+        out = []
+        for vr in vrs:
+            v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
+            if v is None or v.type != kind:
+                what = "no variable" if v is None else f"variable {v.name} of type {v.type}"
+                self._reject(f"get{kind}: value reference {vr!r} is {what}, not a {kind}")
+                out.append(_placeholder(kind))
+            else:
+                out.append(self._values[vr])
+        return out
+
+    def set_real(self, vrs, values):
+        if self._mode is STEPPING:
+            try:
+                if self._STEP_SETTABLE[REAL].issuperset(vrs):
+                    store = self._values
+                    for i, value in zip(vrs, values):
+                        store[i] = value
+                    self._lazy_dirty = True
+                    return
+            except TypeError:
+                pass
+        self._set_checked(vrs, values, REAL)
+
+    def set_integer(self, vrs, values):
+        self._set_checked(vrs, values, INTEGER)
+
+    def set_boolean(self, vrs, values):
+        self._set_checked(vrs, values, BOOLEAN)
+
+    def set_string(self, vrs, values):
+        self._set_checked(vrs, values, STRING)
+
+    def _set_checked(self, vrs, values, kind):
+        for vr, value in zip(vrs, values):
+            v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
+            if v is None or v.type != kind:
+                what = "no variable" if v is None else f"variable {v.name} of type {v.type}"
+                self._reject(f"set{kind}: value reference {vr!r} is {what}, not a {kind}; value ignored")
+                continue
+            self._set_one(vr, value)
+
+    def _set_one(self, i: int, value) -> None:
+        v = self._SPEC[i]
+        try:
+            value = _coerce(v.type, value)
+        except (TypeError, ValueError, OverflowError):
+            self._reject(f"{v.name} = {value!r} is not a valid {v.type}; value ignored")
+            return
+        if v.causality == "input":
+            pass
+        elif v.causality == "parameter":
+            if v.variability == "fixed" and self._mode not in (INSTANTIATED, INITIALIZATION):
+                self._reject(f"parameter {v.name} is fixed: it can be set only before "
+                             f"exitInitializationMode (at t = {self.time!r} s, value {value!r} ignored)")
+                return
+            if self._mode in (STEPPING, TERMINATED) and not v.in_range(value):
+                self._reject(f"parameter {v.name} = {value!r} at t = {self.time!r} s is outside "
+                             f"{v.range_text()}; value ignored")
+                return
+        else:
+            self._reject(f"{v.name} has causality {v.causality} and cannot be set (value {value!r} ignored)")
+            return
+        self._values[i] = value
+        self._lazy_dirty = True
+        if self._mode is not STEPPING:
+            self._init_dirty = True
+
+    def _refresh_lazy(self) -> None:
+        self._lazy_dirty = False
+        try:
+            self.update_lazy()
+        except Exception as exc:  # noqa: BLE001
+            for i in self._LAZY_VRS:
+                self._values[i] = math.nan
+            self.log_warning(f"derived outputs at t = {self.time!r} s set to NaN: {_describe(exc)}")
+
+    # ------------------------------------------------------------------ FMU state ----
+
+    def _get_fmu_state(self):
+        try:
+            return {
+                "values": list(self._values), "time": self.time, "mode": self._mode,
+                "failed": self._failed, "pending": self._pending,
+                "lazy_dirty": self._lazy_dirty, "init_dirty": self._init_dirty,
+                "internal": self.internal_state(),
+            }
+        except Exception as exc:  # noqa: BLE001
+            self._reject(f"getFMUstate failed: {_describe(exc)}")
+            return InvalidState(f"the state could not be captured: {exc}")
+
+    def _set_fmu_state(self, state):
+        if isinstance(state, InvalidState):
+            self._fail(f"setFMUstate: rejected state ({state.reason}); the FMU kept its previous "
+                       f"state, further steps are discarded until a valid state is set")
+            return
+        try:
+            self._values[:] = state["values"]
+            self.time = state["time"]
+            self._mode = state["mode"]
+            self._failed = state["failed"]
+            self._pending = state["pending"]
+            self._lazy_dirty = state["lazy_dirty"]
+            self._init_dirty = state["init_dirty"]
+            self.restore_internal(state["internal"])
+        except Exception as exc:  # noqa: BLE001
+            self._fail(f"setFMUstate failed, the FMU state is undefined: {_describe(exc)}")
+
+    @classmethod
+    def _fmu_state_to_bytes(cls, state) -> bytes:
+        if not isinstance(state, dict):
+            return b""
+        payload = json.dumps({"model": cls.MODEL_IDENTIFIER, "layout": cls._LAYOUT, "state": state},
+                             separators=(",", ":"), allow_nan=True).encode("utf-8")
+        header = STATE_HEADER.pack(STATE_MAGIC, STATE_FORMAT_VERSION, 0, len(payload),
+                                   hashlib.sha256(payload).digest())
+        return header + payload
+
+    @classmethod
+    def _fmu_state_from_bytes(cls, data):
+        try:
+            return cls._decode_state(bytes(data))
+        except Exception as exc:  # noqa: BLE001 - untrusted bytes: anything wrong is a rejection
+            return InvalidState(f"{type(exc).__name__}: {exc}")
+
+    @classmethod
+    def _decode_state(cls, data: bytes):
+        n = STATE_HEADER.size
+        if len(data) < n:
+            return InvalidState(f"{len(data)} bytes is shorter than the {n}-byte header")
+        magic, version, _reserved, length, digest = STATE_HEADER.unpack_from(data)
+        if magic != STATE_MAGIC:
+            return InvalidState("not a serialized state of a parafoil-cosim FMU (bad magic)")
+        if version != STATE_FORMAT_VERSION:
+            return InvalidState(f"state format version {version}; this FMU reads {STATE_FORMAT_VERSION}")
+        if length != len(data) - n or length > STATE_MAX_PAYLOAD:
+            return InvalidState(f"payload length {length} does not match the {len(data) - n} bytes given")
+        payload = data[n:]
+        if hashlib.sha256(payload).digest() != digest:
+            return InvalidState("checksum mismatch (the bytes were altered or truncated)")
+        doc = json.loads(payload.decode("utf-8"))
+        if not isinstance(doc, dict) or set(doc) != {"model", "layout", "state"}:
+            return InvalidState("payload is not a state document")
+        if doc["model"] != cls.MODEL_IDENTIFIER:
+            return InvalidState(f"state of model {doc['model']!r}, not {cls.MODEL_IDENTIFIER!r}")
+        if doc["layout"] != cls._LAYOUT:
+            return InvalidState(f"state layout {doc['layout']!r} differs from this build's {cls._LAYOUT!r} "
+                                f"(different interface version)")
+        return cls._validate_snapshot(doc["state"])
+
+    @classmethod
+    def _validate_snapshot(cls, s):
+        keys = {"values", "time", "mode", "failed", "pending", "lazy_dirty", "init_dirty", "internal"}
+        if not isinstance(s, dict) or set(s) != keys:
+            return InvalidState("state document has the wrong fields")
+        vals = s["values"]
+        if not isinstance(vals, list) or len(vals) != len(cls._SPEC):
+            return InvalidState(f"expected {len(cls._SPEC)} variable values")
+        clean = []
+        for v, value in zip(cls._SPEC, vals):
+            if v.type == REAL and isinstance(value, int) and not isinstance(value, bool):
+                value = float(value)
+            if v.type == STRING and isinstance(value, str) and len(value) > MAX_MESSAGE:
+                return InvalidState(f"string {v.name} is too long")
+            _check_type(v.type, value, f"variable {v.name}")
+            if v.causality == "parameter" and not v.in_range(value):
+                return InvalidState(f"parameter {v.name} = {value!r} is outside {v.range_text()}")
+            clean.append(value)
+        t = s["time"]
+        if isinstance(t, int) and not isinstance(t, bool):
+            t = float(t)
+        if not isinstance(t, float) or not math.isfinite(t):
+            return InvalidState(f"time {t!r} is not a finite number")
+        if s["mode"] not in _MODES:
+            return InvalidState(f"mode {s['mode']!r} is unknown")
+        for k in ("failed", "pending"):
+            if s[k] is not None and not (isinstance(s[k], str) and len(s[k]) <= MAX_MESSAGE):
+                return InvalidState(f"field {k} is not a message")
+        for k in ("lazy_dirty", "init_dirty"):
+            if not isinstance(s[k], bool):
+                return InvalidState(f"field {k} is not a Boolean")
+        internal = cls.validate_internal(s["internal"])
+        mode = next(m for m in _MODES if m == s["mode"])   # the interned constant
+        return {"values": clean, "time": t, "mode": mode, "failed": s["failed"], "pending": s["pending"],
+                "lazy_dirty": s["lazy_dirty"], "init_dirty": s["init_dirty"], "internal": internal}
+
+    # ------------------------------------------------------------------ XML ----
+
+    def to_xml(self, model_options: Optional[dict] = None) -> Element:
+        root = super().to_xml(model_options or {})
+        cls = type(self)
+        root.set("guid", "{" + str(self.guid) + "}")
+        root.set("generationTool", f"{cls.generation_tool} ({root.get('generationTool')})")
+        cs = root.find("CoSimulation")
+        for key, value in cls.CAPABILITIES.items():
+            cs.set(key, value)
+
+        units = sorted({v.unit for v in cls._SPEC if v.unit is not None})
+        if units:
+            ud = Element("UnitDefinitions")
+            for name in units:
+                base, displays = UNIT_DEFINITIONS[name]
+                u = SubElement(ud, "Unit", {"name": name})
+                if base:
+                    SubElement(u, "BaseUnit", {k: str(e) for k, e in base.items()})
+                for dname, factor, offset in displays:
+                    attrs = {"name": dname, "factor": _fmt(factor)}
+                    if offset:
+                        attrs["offset"] = _fmt(offset)
+                    SubElement(u, "DisplayUnit", attrs)
+            root.insert(list(root).index(cs) + 1, ud)
+
+        variables = root.find("ModelVariables")
+        for sv, v in zip(list(variables), cls._SPEC):
+            assert sv.get("name") == v.name
+            typed = sv[0]
+            typed.attrib.clear()
+            if v.unit is not None:
+                typed.set("unit", v.unit)
+            if v.display_unit is not None:
+                typed.set("displayUnit", v.display_unit)
+            for key in ("min", "max", "nominal"):
+                value = getattr(v, key)
+                if value is not None:
+                    typed.set(key, _fmt(value) if v.type == REAL else str(int(value)))
+            if v.needs_start:
+                typed.set("start", _xml_value(v.type, v.start))
+
+        old = root.find("ModelStructure")
+        structure = Element("ModelStructure")
+        outputs = [(i, v) for i, v in enumerate(cls._SPEC) if v.causality == "output"]
+        if outputs:
+            node = SubElement(structure, "Outputs")
+            for i, v in outputs:
+                SubElement(node, "Unknown", self._unknown_attrs(i, v.depends_on))
+            initial = [(i, v) for i, v in outputs if v.initial in ("approx", "calculated")]
+            if initial:
+                node = SubElement(structure, "InitialUnknowns")
+                for i, v in initial:
+                    SubElement(node, "Unknown", self._unknown_attrs(i, v.init_depends_on))
+        root.insert(list(root).index(old), structure)
+        root.remove(old)
+        return root
+
+    def _unknown_attrs(self, i: int, deps) -> dict:
+        attrs = {"index": str(i + 1)}
+        if deps is not None:
+            attrs["dependencies"] = " ".join(str(j + 1) for j in sorted(self._VR[d] for d in deps))
+        return attrs
+
+
+def _initial_value(v: Var):
+    if v.start is not None:
+        return v.start
+    return _placeholder(v.type)
+
+
+def _placeholder(kind: str):
+    return {REAL: math.nan, INTEGER: 0, BOOLEAN: False, STRING: ""}[kind]
+
+
+def _coerce(kind: str, value):
+    if kind == REAL:
+        return float(value)
+    if kind == INTEGER:
+        if isinstance(value, float) and not value.is_integer():
+            raise ValueError("not an integer")
+        out = int(value)
+        if not INT32_MIN <= out <= INT32_MAX:
+            raise OverflowError("outside int32")
+        return out
+    if kind == BOOLEAN:
+        return bool(value)
+    if not isinstance(value, str):
+        raise TypeError("not a string")
+    return value
+
+
+def _xml_value(kind: str, value) -> str:
+    if kind == REAL:
+        return _fmt(value)
+    if kind == BOOLEAN:
+        return "true" if value else "false"
+    return str(value)
+
+
+def _printf_safe(msg: str) -> str:
+    """The FMI logger treats the message as a printf format: escape '%' (after truncating)."""
+    return msg[:MAX_MESSAGE].replace("%", "%%")
+
+
+def _describe(exc: BaseException) -> str:
+    """The message of an expected error; type and innermost frame of an unexpected one."""
+    if isinstance(exc, (StepRejected, ValueError, ArithmeticError)):
+        return str(exc) or type(exc).__name__
+    frames = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {frames[-1].filename.rsplit('/', 1)[-1]}:{frames[-1].lineno})" if frames else ""
+    return f"{type(exc).__name__}: {exc}{where}"

@@ -419,8 +419,12 @@ def _controller_variables():
             description="height at which the landing ends (9.1 m in the NASA study)"),
         Var("loiter_radius", "parameter", start=60.0, unit="m", min=1.0, max=1e4,
             description="radius of the orbit that loses excess height near the target"),
-        Var("height_margin", "parameter", start=10.0, unit="m", min=0.0, max=1e4,
+        Var("height_margin", "parameter", start=0.0, unit="m", min=0.0, max=1e4,
             description="height planned above the final glide cone, absorbed by S-turns"),
+        Var("calibrate_guidance", "parameter", type="Boolean", start=False,
+            description="fit the landing pattern's glide and U-turn figures to the onboard model at "
+                        "initialization (about 0.7 s); false: the documented defaults, measured on "
+                        "the built-in vehicle"),
         Var("mode", "input", type="Integer", start=2, min=0, max=3,
             description="0 open loop (delta_a_open), 1 yaw-rate command, 2 heading command, 3 guidance"),
         Var("delta_a_open", "input", start=0.0, unit="1", min=-DELTA_A_MAX, max=DELTA_A_MAX,
@@ -450,8 +454,9 @@ def _controller_variables():
         Var("saturated", "output", unit="1", description="1 when the brake command is clipped, else 0"),
         Var("singular", "output", unit="1",
             description="1 when the inversion is near-singular and the proportional fallback acts, else 0"),
-        Var("guidance_phase", "output", unit="1",
-            description="landing guidance phase (models.guidance.Phase), 0 outside mode 3"),
+        Var("guidance_phase", "output", start=-1.0, unit="1",
+            description="landing guidance phase number (models.guidance.Phase: 0 homing, ...), "
+                        "-1 outside mode 3"),
         Var("distance_to_target", "output", unit="m", description="horizontal distance to the target"),
     ]
     return tuple(v)
@@ -484,10 +489,15 @@ class ControllerComponent(Component):
             Cn_da=val["onboard_Cn_da_scale"], Cl_da=val["onboard_Cl_da_scale"])
         config = NDIConfig(omega_r=val["omega_r"], omega_psi=val["omega_psi"],
                            delta_a_max=val["delta_a_max"], singular_threshold=val["singular_threshold"])
-        guidance = LandingGuidance(LandingConfig(
-            target_n=val["target_n"], target_e=val["target_e"], touchdown_height=val["touchdown_height"],
-            loiter_radius=val["loiter_radius"], height_margin=val["height_margin"]))
-        self.ctrl = NDIController(config, vehicle, guidance=guidance)
+        settings = dict(target_n=val["target_n"], target_e=val["target_e"],
+                        touchdown_height=val["touchdown_height"], loiter_radius=val["loiter_radius"],
+                        height_margin=val["height_margin"])
+        if val["calibrate_guidance"]:
+            settings.pop("loiter_radius")
+            landing = LandingConfig.calibrated(vehicle, config, **settings)
+        else:
+            landing = LandingConfig(**settings)
+        self.ctrl = NDIController(config, vehicle, guidance=LandingGuidance(landing))
         mode = val["mode"]
         if not 0 <= mode <= 3:
             raise ModelInputError(f"{self.MODEL_NAME}: mode = {mode}; expected 0 open loop, 1 yaw rate, "
@@ -505,7 +515,7 @@ class ControllerComponent(Component):
         x = [val[n] for n in self.state_names]
         out = self.ctrl.command(x, val["delta_s"], (val["wind_n"], val["wind_e"], val["wind_d"]), val["rho"],
                                 mode=mode, delta_a=val["delta_a_open"], r_cmd=val["r_cmd"],
-                                psi_cmd=val["psi_cmd"])
+                                psi_cmd=val["psi_cmd"], dt=h)
         val["delta_a"] = out.delta_a
         val["r_cmd_used"] = out.r_cmd
         val["psi_cmd_used"] = out.psi_cmd
@@ -513,7 +523,7 @@ class ControllerComponent(Component):
         val["saturated"] = 1.0 if out.saturated else 0.0
         val["singular"] = 1.0 if out.singular else 0.0
         g = out.guidance
-        val["guidance_phase"] = float(g.phase) if g is not None else 0.0
+        val["guidance_phase"] = float(g.phase) if g is not None else -1.0
         val["distance_to_target"] = (g.distance_to_target if g is not None else
                                      math.hypot(x[0] - val["target_n"], x[1] - val["target_e"]))
         self.time = t + h

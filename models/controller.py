@@ -1,0 +1,485 @@
+"""NDI flight controller of the parafoil-payload system (seed: Prakash & Ananthkrishnan, section VI).
+
+Two loops, both nonlinear dynamic inversion (NDI):
+
+Inner loop, canopy yaw rate (eq. 21-26). The yaw acceleration is affine in the
+asymmetric brake (``dynamics.yaw_acceleration_affine``, the one source of truth for the
+model's equations; it is evaluated on the controller's own onboard model):
+
+    r_p_dot = r0 + r_odd * delta_a + r_even * |delta_a|          (eq. 22, a12 B0 = r0, a12 B_da = r_odd)
+
+A desired yaw acceleration
+
+    r_p_dot_desired = r_cmd_dot + omega_r * (r_cmd - r_p)          (eq. 23)
+
+is inverted for delta_a_cmd (eq. 24). With an exact inversion the yaw rate follows
+r_cmd as a first-order system of time constant 1/omega_r (eq. 25-26).
+
+Outer loop, canopy heading (eq. 27-31). The desired heading rate
+
+    psi_p_dot_desired = omega_psi * wrap(psi_cmd - psi_p)          (eq. 28, wrap to [-pi, pi))
+
+is inverted through the Euler kinematics psi_p_dot = (q_p sin phi_p + r_p cos phi_p)/cos theta_p
+(eq. 27) into the yaw-rate command of the inner loop
+
+    r_cmd = (psi_p_dot_desired - q_p sin phi_p / cos theta_p) * cos theta_p / cos phi_p   (eq. 29).
+
+r_cmd_dot fed to the inner loop in heading mode is 0, as in the seed's cascade (the seed
+treats r_cmd as piecewise constant, eq. 26 and 30-31). The ideal cascade is then
+psi/psi_cmd = omega_r omega_psi / (s^2 + omega_r s + omega_r omega_psi) = 10/(s^2+5s+10).
+
+Inversion of the |delta_a| term. Try the delta_a >= 0 branch, d = (rd - r0)/(r_odd + r_even),
+valid if d >= 0; else the delta_a < 0 branch, d = (rd - r0)/(r_odd - r_even), valid if
+d < 0. While |r_even| < |r_odd| the map delta_a -> r_p_dot is strictly monotone and exactly
+one branch is consistent. Neither (or both) can only be consistent when |r_even| >= |r_odd|:
+the brake then changes the yaw acceleration by the same sign whichever side is pulled,
+i.e. lateral control is lost. That case is part of the singularity test below and is
+handled as singular; should a branch still be inconsistent (never, by construction)
+the law returns delta_a = 0, the command that gives the achievable yaw acceleration
+closest to a demand beyond the V-shaped map's extremum.
+
+Near-singular inversion. The control effectiveness used is e = |r_odd| - |r_even| (the
+smaller slope of the two branches, negative when the map is not monotone). It is
+compared with the nominal effectiveness b_nominal = r_odd of the onboard model in its
+trimmed straight glide at sea level (computed once when the controller is built, about
+20 rad/s^2 per unit delta_a for the default vehicle, or given). If e < singular_threshold * |b_nominal|
+(default 1 %; effectiveness scales with dynamic pressure, so 1 % is an airspeed near a
+tenth of trim, far outside flight) the inversion is not used: the output falls back to
+the proportional law delta_a = (r_cmd_dot + omega_r (r_cmd - r_p)) / b_nominal (the same
+loop without the model's r0 cancellation), clipped, and the `singular` flag is set. No
+division by a small number ever happens.
+
+Saturation. delta_a is clipped to [-delta_a_max, delta_a_max] (delta_a_max in (0, 0.24],
+the seed's brake range). `saturated` is set whenever the clip acted. Neither loop has an
+integrator, so there is no windup: while saturated the command simply stays at the limit
+and the loops resume the linear response as soon as the demand comes back inside it.
+An optional limit r_cmd_max on the heading loop's yaw-rate command (default none, as in
+the seed) keeps turns gentle, e.g. pre-stall.
+
+Model mismatch. Nothing integrates the error, so a wrong control derivative leaves a
+steady yaw-rate error in mode 1: r0 (the yaw acceleration at delta_a = 0, mostly the yaw
+damping) is cancelled with the onboard model's value while the correction is scaled by
+b_true/b_onboard. In mode 2 the heading still converges (a straight glide needs r_p = 0).
+tests/test_controller.py measures it for Cn_da, Cl_da scaled by 0.8 and 1.2.
+
+Modes: 0 open loop (delta_a passed through, clipped), 1 yaw-rate command (r_cmd, optional
+r_cmd_dot), 2 heading command (psi_cmd), 3 guidance: psi_cmd from the guidance object the
+controller was built with (``guidance.py``; any object with ``update(x, wind_ned, dt)``
+returning something with a ``psi_cmd``, and ``get_state``/``set_state``). Modes are ints
+(0-3) or names ('open_loop', 'yaw_rate', 'heading', 'guidance'); anything else raises.
+
+Inputs: the plant state (18, ``dynamics.STATE_NAMES``; on a real vehicle the navigation
+estimate), delta_s, the estimated wind (north, east, down) [m/s] and density [kg/m3]. The
+controller's vehicle is its own onboard copy; model mismatch is a different `Vehicle`
+(e.g. ``vehicle.scaled(Cn_da=0.8, Cl_da=0.8)``), not a code change.
+
+`BrakeActuator` (rate limit, first-order lag) is a PLANT-SIDE element: the physical
+brake winches between the controller's command and the canopy. It lives here only
+because it is small; the controller never uses it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from enum import IntEnum
+from typing import Any, Mapping, NamedTuple
+
+from .dynamics import DELTA_A_MAX, IDX, N_STATES, RHO_RANGE, STATE_NAMES, YawAffine, model_params, \
+    yaw_acceleration_affine
+from .errors import ModelInputError, require_finite, require_range
+from .vehicle import Vehicle
+
+TWO_PI = 2.0 * math.pi
+COS_PHI_MIN = 1e-3        # |cos phi_p| floor in eq. 29 (canopy banked within 0.06 deg of 90 deg)
+
+_I_PHI, _I_THETA, _I_PSI = IDX["phi_p"], IDX["theta_p"], IDX["psi_p"]
+_I_Q, _I_R = IDX["q_p"], IDX["r_p"]
+
+
+class ControlMode(IntEnum):
+    OPEN_LOOP = 0
+    YAW_RATE = 1
+    HEADING = 2
+    GUIDANCE = 3
+
+
+_MODE_NAMES = {m.name.lower(): m for m in ControlMode}
+_MODE_NAMES.update({"open": ControlMode.OPEN_LOOP, "openloop": ControlMode.OPEN_LOOP,
+                    "yawrate": ControlMode.YAW_RATE, "r_cmd": ControlMode.YAW_RATE,
+                    "psi_cmd": ControlMode.HEADING})
+
+
+def parse_mode(mode) -> ControlMode:
+    """A ControlMode from an int (0-3) or a name ('open_loop', 'yaw_rate', 'heading', 'guidance')."""
+    if isinstance(mode, ControlMode):
+        return mode
+    if isinstance(mode, str):
+        key = mode.strip().lower().replace("-", "_").replace(" ", "_")
+        if key in _MODE_NAMES:
+            return _MODE_NAMES[key]
+        if key.isdigit():
+            return parse_mode(int(key))
+    elif isinstance(mode, int) and not isinstance(mode, bool):
+        try:
+            return ControlMode(mode)
+        except ValueError:
+            pass
+    elif isinstance(mode, float) and mode.is_integer():
+        return parse_mode(int(mode))
+    raise ModelInputError(f"control mode = {mode!r} is unknown; expected one of "
+                          + ", ".join(f"{m.value} ({m.name.lower()})" for m in ControlMode))
+
+
+def wrap_angle(a: float) -> float:
+    """a wrapped to [-pi, pi)."""
+    return (a + math.pi) % TWO_PI - math.pi
+
+
+# ----- configuration -------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class NDIConfig:
+    """Gains and limits of the NDI controller (seed section VI values by default).
+
+    omega_r: inner (yaw-rate) loop bandwidth [rad/s], seed 5.
+    omega_psi: outer (heading) loop bandwidth [rad/s], seed 2; must be below omega_r
+        (the cascade needs the inner loop faster than the outer).
+    delta_a_max: brake saturation, in (0, 0.24] (the seed's range of d/c).
+    singular_threshold: fraction of the nominal control effectiveness below which the
+        inversion is declared singular (module docstring), in (0, 1).
+    r_cmd_max: optional limit on the heading loop's yaw-rate command [rad/s] (the seed has
+        none: inf). The inner-loop input r_cmd in mode 1 is not limited.
+    """
+
+    omega_r: float = 5.0
+    omega_psi: float = 2.0
+    delta_a_max: float = DELTA_A_MAX
+    singular_threshold: float = 0.01
+    r_cmd_max: float = math.inf
+
+    def __post_init__(self):
+        w_r = require_finite("omega_r", self.omega_r)
+        w_p = require_finite("omega_psi", self.omega_psi)
+        if w_r <= 0.0:
+            raise ModelInputError(f"omega_r = {w_r} rad/s; expected a finite value > 0")
+        if w_p <= 0.0:
+            raise ModelInputError(f"omega_psi = {w_p} rad/s; expected a finite value > 0")
+        if not w_p < w_r:
+            raise ModelInputError(f"omega_psi = {w_p} rad/s is not below omega_r = {w_r} rad/s; the heading "
+                                  f"loop must be slower than the yaw-rate loop")
+        d = require_finite("delta_a_max", self.delta_a_max)
+        if not (0.0 < d <= DELTA_A_MAX):
+            raise ModelInputError(f"delta_a_max = {d} is outside (0, {DELTA_A_MAX}] (asymmetric brake d/c)")
+        s = require_finite("singular_threshold", self.singular_threshold)
+        if not (0.0 < s < 1.0):
+            raise ModelInputError(f"singular_threshold = {s} is outside (0, 1) (fraction of the nominal "
+                                  f"control effectiveness)")
+        r = float(self.r_cmd_max)
+        if r != r or r <= 0.0:
+            raise ModelInputError(f"r_cmd_max = {self.r_cmd_max!r} rad/s; expected a value > 0 (inf for none)")
+        for name in ("omega_r", "omega_psi", "delta_a_max", "singular_threshold", "r_cmd_max"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+# ----- the laws as pure functions ------------------------------------------------------
+
+def yaw_rate_law(r_cmd: float, r_p: float, omega_r: float, r_cmd_dot: float = 0.0) -> float:
+    """Desired yaw acceleration of the inner loop (eq. 23) [rad/s^2]."""
+    return r_cmd_dot + omega_r * (r_cmd - r_p)
+
+
+def heading_law(psi_cmd: float, psi_p: float, phi_p: float, theta_p: float, q_p: float,
+                omega_psi: float, r_cmd_max: float = math.inf) -> tuple[float, float]:
+    """Outer loop: (r_cmd, psi_p_dot_desired) from eq. 28 and the kinematic inversion eq. 29.
+
+    |cos phi_p| is floored at COS_PHI_MIN (keeping its sign) so the inversion never divides
+    by zero; r_cmd is limited to +-r_cmd_max.
+    """
+    psi_dot_d = omega_psi * wrap_angle(psi_cmd - psi_p)
+    ct = math.cos(theta_p)
+    cf = math.cos(phi_p)
+    if abs(cf) < COS_PHI_MIN:
+        cf = COS_PHI_MIN if cf >= 0.0 else -COS_PHI_MIN
+    r_cmd = (psi_dot_d - q_p * math.sin(phi_p) / ct) * ct / cf
+    if r_cmd > r_cmd_max:
+        r_cmd = r_cmd_max
+    elif r_cmd < -r_cmd_max:
+        r_cmd = -r_cmd_max
+    return r_cmd, psi_dot_d
+
+
+class Inversion(NamedTuple):
+    """Result of inverting r_p_dot = r0 + r_odd d + r_even |d| for d (before clipping)."""
+
+    delta_a: float
+    singular: bool
+    effectiveness: float      # |r_odd| - |r_even| [rad/s^2]
+
+
+def invert_yaw_affine(r_p_dot_desired: float, r0: float, r_odd: float, r_even: float,
+                      b_nominal: float, singular_threshold: float) -> Inversion:
+    """delta_a giving r_p_dot_desired (eq. 24 with the |delta_a| branches; module docstring).
+
+    When singular (effectiveness |r_odd| - |r_even| below singular_threshold * |b_nominal|,
+    or not a number) the result is the proportional fallback r_p_dot_desired / b_nominal.
+    """
+    eff = abs(r_odd) - abs(r_even)
+    if not (eff >= singular_threshold * abs(b_nominal)):   # also catches NaN
+        return Inversion(r_p_dot_desired / b_nominal, True, eff)
+    need = r_p_dot_desired - r0
+    d = need / (r_odd + r_even)
+    if d >= 0.0:
+        return Inversion(d, False, eff)
+    d = need / (r_odd - r_even)
+    if d < 0.0:
+        return Inversion(d, False, eff)
+    return Inversion(0.0, True, eff)   # unreachable while eff > 0 (monotone map)
+
+
+def clip_brake(delta_a: float, delta_a_max: float) -> tuple[float, bool]:
+    """(clipped delta_a, saturated flag)."""
+    if delta_a > delta_a_max:
+        return delta_a_max, True
+    if delta_a < -delta_a_max:
+        return -delta_a_max, True
+    return delta_a, False
+
+
+def nominal_effectiveness(vehicle: Vehicle, rho: float = 1.225) -> float:
+    """r_odd = a12 B_delta_a [rad/s^2 per unit delta_a] in the vehicle's trimmed straight glide."""
+    from .trim import trim
+    tr = trim(0.0, 0.0, vehicle=vehicle, rho=rho)
+    ya = yaw_acceleration_affine(tr.state(0.0, 0.0, 1000.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0, rho),
+                                 model_params(vehicle))
+    return ya.r_odd
+
+
+# ----- the controller ------------------------------------------------------------------
+
+class ControlOutput(NamedTuple):
+    """One control evaluation. Quantities a mode does not compute are reported as 0.0
+    (r_p_dot_desired, psi_p_dot_desired, effectiveness) or as given (r_cmd, psi_cmd)."""
+
+    delta_a: float               # command sent to the brakes, clipped [1]
+    delta_a_unclipped: float     # the law's value before the clip [1]
+    r_cmd: float                 # yaw-rate command of the inner loop [rad/s]
+    psi_cmd: float               # heading command [rad]
+    r_p_dot_desired: float       # [rad/s^2]
+    psi_p_dot_desired: float     # [rad/s]
+    saturated: bool
+    singular: bool
+    effectiveness: float         # |r_odd| - |r_even| at this state [rad/s^2]
+    mode: ControlMode
+    guidance: Any = None         # GuidanceOutput in mode 3
+
+
+STATE_SCHEMA = "ndi_controller/1"
+
+
+class NDIController:
+    """The two-loop NDI controller with its own onboard model.
+
+    ``command(x, delta_s, wind_ned, rho, mode=..., ...)`` evaluates the law. The only state
+    kept between calls is the last output (for reporting) and the guidance's state; both
+    are captured by ``get_state``/``set_state``.
+    """
+
+    def __init__(self, config: NDIConfig | None = None, vehicle: Vehicle | None = None,
+                 guidance=None, b_nominal: float | None = None):
+        from .vehicle import default_vehicle
+        self.config = config if config is not None else NDIConfig()
+        if not isinstance(self.config, NDIConfig):
+            raise ModelInputError(f"config = {config!r}; expected an NDIConfig")
+        self.vehicle = vehicle if vehicle is not None else default_vehicle()
+        self.params = model_params(self.vehicle)
+        if b_nominal is None:
+            b_nominal = nominal_effectiveness(self.vehicle)
+        b = require_finite("b_nominal", b_nominal)
+        if b == 0.0:
+            raise ModelInputError("b_nominal = 0: the nominal control effectiveness must be non-zero")
+        self.b_nominal = b
+        self.guidance = guidance
+        self._last = (0.0, False, False)
+
+    # ---- evaluation -------------------------------------------------------------------
+    def command(self, x, delta_s: float, wind_ned, rho: float, *, mode=ControlMode.HEADING,
+                delta_a: float = 0.0, r_cmd: float = 0.0, psi_cmd: float = 0.0,
+                r_cmd_dot: float = 0.0, dt: float = 0.0) -> ControlOutput:
+        """Brake command at plant state x (18) with delta_s, wind estimate (n, e, d), density rho.
+
+        dt [s] is the time since the previous call, passed to the guidance in mode 3 (its
+        performance filter); the laws themselves are memoryless.
+
+        Raises ModelInputError for a non-finite or mis-sized state, a non-finite command,
+        an unknown mode, or delta_s/rho out of range.
+        """
+        m = parse_mode(mode)
+        x = _check_state_fast(x)
+        cfg = self.config
+        if m is ControlMode.OPEN_LOOP:
+            da = require_finite("delta_a", delta_a)
+            out_da, sat = clip_brake(da, cfg.delta_a_max)
+            out = ControlOutput(out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m)
+            self._last = (out_da, sat, False)
+            return out
+        u = _plant_inputs(delta_s, wind_ned, rho)
+        g_out = None
+        psi_dot_d = 0.0
+        if m is ControlMode.YAW_RATE:
+            r_cmd = require_finite("r_cmd", r_cmd)
+            r_cmd_dot = require_finite("r_cmd_dot", r_cmd_dot)
+        else:
+            if m is ControlMode.GUIDANCE:
+                if self.guidance is None:
+                    raise ModelInputError("control mode 3 (guidance) needs a guidance object; this "
+                                          "controller was built without one")
+                g_out = self.guidance.update(x, u[2:5], dt)
+                psi_cmd = g_out.psi_cmd
+            psi_cmd = require_finite("psi_cmd", psi_cmd)
+            r_cmd, psi_dot_d = heading_law(psi_cmd, x[_I_PSI], x[_I_PHI], x[_I_THETA], x[_I_Q],
+                                           cfg.omega_psi, cfg.r_cmd_max)
+            r_cmd_dot = 0.0   # the seed's cascade: r_cmd treated as piecewise constant
+        rd = yaw_rate_law(r_cmd, x[_I_R], cfg.omega_r, r_cmd_dot)
+        ya: YawAffine = yaw_acceleration_affine(x, u, self.params)
+        inv = invert_yaw_affine(rd, ya.r0, ya.r_odd, ya.r_even, self.b_nominal, cfg.singular_threshold)
+        out_da, sat = clip_brake(inv.delta_a, cfg.delta_a_max)
+        self._last = (out_da, sat, inv.singular)
+        return ControlOutput(out_da, inv.delta_a, r_cmd, float(psi_cmd), rd, psi_dot_d, sat,
+                             inv.singular, inv.effectiveness, m, g_out)
+
+    # ---- state ------------------------------------------------------------------------
+    def get_state(self) -> dict:
+        """JSON-serialisable state: last output and the guidance's state (None without one)."""
+        da, sat, sing = self._last
+        return {"schema": STATE_SCHEMA, "last_delta_a": float(da), "last_saturated": bool(sat),
+                "last_singular": bool(sing),
+                "guidance": self.guidance.get_state() if self.guidance is not None else None}
+
+    def set_state(self, state: Mapping) -> None:
+        """Restore a state from `get_state` (validated; raises ModelInputError)."""
+        if not isinstance(state, Mapping) or state.get("schema") != STATE_SCHEMA:
+            raise ModelInputError(f"controller state: expected a mapping with schema {STATE_SCHEMA!r}")
+        for key in ("last_delta_a", "last_saturated", "last_singular", "guidance"):
+            if key not in state:
+                raise ModelInputError(f"controller state: missing key {key!r}")
+        da = require_range("controller state last_delta_a", state["last_delta_a"],
+                           -self.config.delta_a_max, self.config.delta_a_max)
+        flags = []
+        for key in ("last_saturated", "last_singular"):
+            v = state[key]
+            if not isinstance(v, bool):
+                raise ModelInputError(f"controller state: {key} = {v!r}; expected true or false")
+            flags.append(v)
+        g = state["guidance"]
+        if (g is None) != (self.guidance is None):
+            raise ModelInputError("controller state: guidance state present/absent does not match this "
+                                  "controller (built with" + ("out" if self.guidance is None else "")
+                                  + " guidance)")
+        if g is not None:
+            self.guidance.set_state(g)
+        self._last = (da, flags[0], flags[1])
+
+
+def _check_state_fast(x) -> list:
+    """The 18 states as a list of floats; raises ModelInputError naming a non-finite one."""
+    try:
+        x = [float(v) for v in x]
+    except (TypeError, ValueError):
+        raise ModelInputError(f"controller: state {x!r} is not a sequence of {N_STATES} numbers") from None
+    if len(x) != N_STATES:
+        raise ModelInputError(f"controller: expected {N_STATES} states {STATE_NAMES}, got {len(x)}")
+    for i, v in enumerate(x):
+        if not math.isfinite(v):
+            raise ModelInputError(f"controller: state {STATE_NAMES[i]} = {v} is not finite")
+    if abs(math.cos(x[_I_THETA])) < 1e-6:
+        raise ModelInputError(f"controller: theta_p = {math.degrees(x[_I_THETA]):.3f} deg; Euler angles "
+                              f"are singular at +-90 deg pitch")
+    return x
+
+
+def _plant_inputs(delta_s, wind_ned, rho) -> list:
+    ds = require_range("delta_s", delta_s, 0.0, 1.0)
+    if len(wind_ned) != 3:
+        raise ModelInputError(f"wind_ned = {wind_ned!r}; expected 3 components (north, east, down) in m/s")
+    wn = require_finite("wind_n", wind_ned[0])
+    we = require_finite("wind_e", wind_ned[1])
+    wd = require_finite("wind_d", wind_ned[2])
+    r = require_range("rho", rho, RHO_RANGE[0], RHO_RANGE[1], "kg/m3")
+    return [0.0, ds, wn, we, wd, r]
+
+
+# ----- plant-side brake actuator -------------------------------------------------------
+
+@dataclass(frozen=True)
+class BrakeActuatorConfig:
+    """Brake winch model (plant side).
+
+    time_constant: first-order lag [s]; 0 = none.
+    rate_max: rate limit [1/s] on delta_a; inf = none (the NASA study's reels ran at a
+        constant rate, 0.02 keel-lengths/s; a value for this vehicle is a parameter).
+    delta_a_max: travel limit, in (0, 0.24].
+    """
+
+    time_constant: float = 0.0
+    rate_max: float = math.inf
+    delta_a_max: float = DELTA_A_MAX
+
+    def __post_init__(self):
+        tau = require_finite("actuator time_constant", self.time_constant)
+        if tau < 0.0:
+            raise ModelInputError(f"actuator time_constant = {tau} s; expected >= 0 (0 = no lag)")
+        r = float(self.rate_max)
+        if r != r or r <= 0.0:
+            raise ModelInputError(f"actuator rate_max = {self.rate_max!r} 1/s; expected > 0 (inf = no limit)")
+        d = require_finite("actuator delta_a_max", self.delta_a_max)
+        if not (0.0 < d <= DELTA_A_MAX):
+            raise ModelInputError(f"actuator delta_a_max = {d} is outside (0, {DELTA_A_MAX}]")
+
+
+class BrakeActuator:
+    """Plant-side asymmetric-brake actuator: travel limit, first-order lag, rate limit.
+
+    Over a step h with the command held: the lag's exact response
+    target + (pos - target) exp(-h/tau), then the change limited to rate_max * h (exact for
+    each element alone; for both together the rate limit is applied per step). The whole
+    state is the position delta_a.
+    """
+
+    SCHEMA = "brake_actuator/1"
+
+    def __init__(self, config: BrakeActuatorConfig | None = None, delta_a0: float = 0.0):
+        self.config = config if config is not None else BrakeActuatorConfig()
+        self.delta_a = require_range("actuator delta_a0", delta_a0, -self.config.delta_a_max,
+                                     self.config.delta_a_max)
+
+    def step(self, delta_a_cmd: float, h: float) -> float:
+        """Advance by h [s] with the command held; returns the new position."""
+        c = self.config
+        cmd = require_finite("actuator delta_a_cmd", delta_a_cmd)
+        h = require_finite("actuator step h", h)
+        if h < 0.0:
+            raise ModelInputError(f"actuator step h = {h} s; expected >= 0")
+        cmd = min(max(cmd, -c.delta_a_max), c.delta_a_max)
+        pos = self.delta_a
+        new = cmd if c.time_constant == 0.0 else cmd + (pos - cmd) * math.exp(-h / c.time_constant)
+        lim = c.rate_max * h
+        if new - pos > lim:
+            new = pos + lim
+        elif pos - new > lim:
+            new = pos - lim
+        self.delta_a = new
+        return new
+
+    def get_state(self) -> dict:
+        return {"schema": self.SCHEMA, "delta_a": float(self.delta_a)}
+
+    def set_state(self, state: Mapping) -> None:
+        if not isinstance(state, Mapping) or state.get("schema") != self.SCHEMA or "delta_a" not in state:
+            raise ModelInputError(f"actuator state: expected a mapping with schema {self.SCHEMA!r} and "
+                                  f"key 'delta_a'")
+        self.delta_a = require_range("actuator state delta_a", state["delta_a"],
+                                     -self.config.delta_a_max, self.config.delta_a_max)

@@ -32,7 +32,10 @@ def plot_flight(results, path: Path, title: str = "") -> Path:
         if psi_cmd is None:
             psi_cmd = _col(res, "controller.psi_cmd")
         if psi_cmd is not None and np.any(psi_cmd != 0):
-            ax[2].plot(t, psi_cmd * R2D, "--", label="psi_cmd")
+            psi = _col(res, "parafoil.psi_p")
+            # the command is an angle: draw it on the same turn as the (unwrapped) heading
+            near = psi + np.angle(np.exp(1j * (psi_cmd - psi)))
+            ax[2].plot(t, near * R2D, "--", label="psi_cmd")
         ax[3].plot(t, _col(res, "parafoil.r_p") * R2D, label=lab or "r_p")
         r_cmd = _col(res, "controller.r_cmd_used")
         if r_cmd is not None and np.any(r_cmd != 0):

@@ -7,8 +7,8 @@ For every FMU the build stages, in a temporary folder:
   ``<prefix>_<tag>.fmu_common``;
 * the slave template (e.g. `fmus/parafoil9dof.py`) as the module ``<prefix>_<tag>_slave``,
   its ``_BUILD = {...}`` line rewritten to name that package;
-* resources: the vehicle as JSON (``vehicle.json``, so the FMU needs no TOML reader)
-  and ``build_info.json``.
+* resources: the vehicle (``vehicle.toml``, for the plant and the controller's onboard
+  model: what an empty vehicle file parameter means) and ``build_info.json``.
 
 ``tag`` is the first 8 hex digits of a SHA-256 over everything bundled (sources, data,
 vehicle, FMU name, pythonfmu version): two builds share a name only when they bundle
@@ -52,6 +52,8 @@ class FmuSpec:
 
 FMU_SPECS: dict[str, FmuSpec] = {
     "Parafoil9DOF": FmuSpec("Parafoil9DOF", "parafoil9dof.py", "pfc_parafoil9dof", needs_vehicle=True),
+    "WindAtmosphere": FmuSpec("WindAtmosphere", "wind_atmosphere.py", "pfc_windatmosphere"),
+    "NDIController": FmuSpec("NDIController", "ndi_controller.py", "pfc_ndicontroller", needs_vehicle=True),
 }
 
 
@@ -59,39 +61,23 @@ class BuildError(RuntimeError):
     """The FMU could not be built or does not validate."""
 
 
-def vehicle_document(vehicle_file=None) -> dict:
-    """The parsed vehicle document (TOML or JSON), validated by the model's own loader.
+def vehicle_toml(vehicle_file=None) -> bytes:
+    """The bytes of a vehicle file (TOML), checked with the model's own loader.
 
-    The FMU resources hold it as JSON (`vehicle_json`) so that the FMU needs no TOML reader.
+    Built into the plant and controller FMUs as resources/vehicle.toml: the vehicle an
+    empty vehicle_file / onboard_vehicle_file parameter means.
     """
-    try:
-        import tomllib as toml
-    except ImportError:  # pragma: no cover - Python 3.10
-        import tomli as toml
     from ..models.errors import VehicleFileError
-    from ..models.vehicle import DEFAULT_VEHICLE_FILE, vehicle_from_dict
+    from ..models.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
 
     path = Path(vehicle_file) if vehicle_file is not None else DEFAULT_VEHICLE_FILE
+    if path.suffix.lower() != ".toml":
+        raise BuildError(f"vehicle file {str(path)!r}: expected a TOML file (.toml)")
     try:
-        if path.suffix.lower() == ".json":
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        else:
-            with open(path, "rb") as fh:
-                doc = toml.load(fh)
-    except FileNotFoundError:
-        raise VehicleFileError(f"vehicle file {str(path)!r} does not exist") from None
-    except (ValueError, toml.TOMLDecodeError) as exc:
-        raise VehicleFileError(f"vehicle file {str(path)!r} cannot be read: {exc}") from None
-    try:
-        vehicle_from_dict(doc)   # raises VehicleFileError naming the field
-    except VehicleFileError as exc:
-        raise VehicleFileError(f"{path}: {exc}") from None
-    return doc
-
-
-def vehicle_json(vehicle_file=None) -> bytes:
-    """The vehicle document as the JSON the FMU reads (resources/vehicle.json)."""
-    return json.dumps(vehicle_document(vehicle_file), indent=1, sort_keys=True).encode("utf-8")
+        load_vehicle(path)          # raises VehicleFileError naming the field
+        return path.read_bytes()
+    except (VehicleFileError, OSError) as exc:
+        raise BuildError(f"vehicle file {str(path)!r}: {exc}") from None
 
 
 def _package_files(root: Path) -> list[tuple[str, bytes]]:
@@ -170,9 +156,8 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
     resources: dict[str, bytes] = {}
     vehicle_name = None
     if spec.needs_vehicle:
-        doc = vehicle_document(vehicle_file)
-        vehicle_name = str(doc.get("vehicle", {}).get("name", "unnamed"))
-        resources["vehicle.json"] = vehicle_json(vehicle_file)
+        resources["vehicle.toml"] = vehicle_toml(vehicle_file)
+        vehicle_name = str(vehicle_file) if vehicle_file is not None else "default"
 
     files = [("models/" + n, d) for n, d in _package_files(models_dir)]
     files += [("fmu_common.py", common.encode()), ("template.py", template.encode())]
@@ -267,5 +252,6 @@ def add_build_subcommand(subparsers) -> None:
     p.add_argument("--fmu", action="append", choices=sorted(FMU_SPECS), metavar="NAME",
                    help=f"FMU to build (repeatable; default all: {', '.join(FMU_SPECS)})")
     p.add_argument("--vehicle", default=None, metavar="FILE",
-                   help="vehicle file (TOML) built into the plant FMU; default: the 135 kg vehicle")
+                   help="vehicle file (TOML) built into the plant FMU and the controller's onboard "
+                        "model; default: the 135 kg vehicle")
     p.set_defaults(func=_cmd_build)

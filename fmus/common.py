@@ -1,5 +1,10 @@
 """Shared base of the pythonfmu slaves: declared variables, rich XML, full FMU state, safe errors.
 
+The project's three slaves are `ComponentAdapter` subclasses (bottom of this module): an
+FMU over one `models.components` component, its variables generated from the component's
+VARIABLES plus FMI-only metadata (dependencies, initial dependencies, lazy outputs), all
+behaviour delegated to the component. `AdapterBase` below is the FMI layer they share.
+
 A slave declares its interface once, as a tuple of `Var` (name, type, causality,
 variability, unit, description, start, limits, dependencies), and implements four
 hooks on `AdapterBase`:
@@ -7,7 +12,7 @@ hooks on `AdapterBase`:
     initialize()          compute the initial internal state from parameters and inputs
     step(t, h)            advance one communication step (raise to reject it)
     update_lazy()         fill the outputs declared ``lazy=True`` (computed only when read)
-    internal_state() / restore_internal(d) / validate_internal(d)
+    internal_state() / restore_internal(d, values) / validate_internal(d)
                           the internal state beyond the variables, as JSON-able data
 
 The base class does the rest:
@@ -21,7 +26,9 @@ The base class does the rest:
 * FMU state get/set/serialize without pickle: a snapshot of every value, time, mode,
   error latches and the slave's internal state; serialized as a fixed header (magic,
   format version, payload length, SHA-256 of the payload) followed by UTF-8 JSON;
-  bytes are fully validated (they may come from anywhere) before anything is restored;
+  bytes may come from anywhere: header, checksum, structure, types and parameter ranges
+  are checked on deserialization, the internal part by its owner when it is set (a
+  refused state changes nothing: restore_internal runs before any variable is touched);
 * never lets an exception out of an FMI callback. pythonfmu 0.7 turns any exception
   into fmi2Fatal (and destroys the Python instance; in doStep the message is lost).
   Instead errors are logged through the FMU logger with fmi2Error status, naming the
@@ -44,6 +51,7 @@ import hashlib
 import json
 import math
 import struct
+import sys
 import traceback
 import uuid
 from dataclasses import dataclass
@@ -89,8 +97,31 @@ INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initializa
 _MODES = (INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED)
 
 
+# pythonfmu 0.7's fmi2Instantiate finds the slave class by executing the slave script again
+# (Py_CompileString + PyEval_EvalCode with the module's dict as globals and a fresh locals
+# dict), and then releases one reference to the module's dict that it never took (cf.
+# pythonfmu issue #228: "Generated FMU can't be loaded second time"). So (1) module-level
+# code of a slave script runs at every instantiation and must work when the extraction folder
+# it was first imported from is gone (see import_package), and (2) a slave module whose dict
+# is referenced by nothing but the module is freed after an instantiation or two: the process
+# crashes, or the next instantiation fails with "module has no attribute ''". Every slave
+# class (re-created by each of those executions) and every instance takes a reference back
+# here: a few bytes per instantiation, never released.
+_PYTHONFMU_DICT_REFS: list = []
+
+
+def _hold_module_dict(module_name: str, n: int = 1) -> None:
+    module = sys.modules.get(module_name)
+    if module is not None:
+        _PYTHONFMU_DICT_REFS.extend([vars(module)] * n)
+
+
 class StepRejected(Exception):
     """Raised by a slave hook for an expected refusal; the message is logged as it is."""
+
+
+class StateRejected(Exception):
+    """Raised by restore_internal: the state is not restorable; nothing was changed."""
 
 
 @dataclass(frozen=True)
@@ -240,6 +271,7 @@ class AdapterBase(Fmi2Slave):
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
+        _hold_module_dict(cls.__module__, 2)      # a margin: the instance's reference comes later
         if not cls.VARIABLES:
             return
         names = [v.name for v in cls.VARIABLES]
@@ -276,6 +308,7 @@ class AdapterBase(Fmi2Slave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         cls = type(self)
+        _hold_module_dict(cls.__module__)          # see _PYTHONFMU_DICT_REFS
         self.modelName = cls.MODEL_IDENTIFIER
         self.guid = uuid.uuid5(uuid.NAMESPACE_URL, f"urn:parafoil-cosim:{cls.MODEL_IDENTIFIER}:"
                                                    f"{cls.BUNDLE}:{cls._LAYOUT}")
@@ -323,6 +356,10 @@ class AdapterBase(Fmi2Slave):
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._mode is not STEPPING or self._failed is not None or self._pending is not None:
             return self._refuse_step(current_time)
+        if not 0.0 < step_size < math.inf:
+            self.log_error(f"doStep at t = {current_time!r} s discarded: communication step size "
+                           f"h = {step_size!r} s; expected 0 < h < inf")
+            return False
         try:
             self.step(current_time, step_size)
         except Exception as exc:  # noqa: BLE001 - must not reach pythonfmu (fatal, message lost)
@@ -377,8 +414,10 @@ class AdapterBase(Fmi2Slave):
         """JSON-able copy of the internal state beyond the variables (fresh lists)."""
         return {}
 
-    def restore_internal(self, internal: dict) -> None:
-        """Restore what internal_state() returned (already validated by validate_internal)."""
+    def restore_internal(self, internal: dict, values: list) -> None:
+        """Restore what internal_state() returned (checked by validate_internal), before the
+        variables are set to `values` (the snapshot's). Raise StateRejected, having changed
+        nothing, if the state cannot be restored."""
 
     @classmethod
     def validate_internal(cls, internal) -> dict:
@@ -504,6 +543,11 @@ class AdapterBase(Fmi2Slave):
         self._lazy_dirty = True
         if self._mode is not STEPPING:
             self._init_dirty = True
+        else:
+            self._accepted(i, value)
+
+    def _accepted(self, i: int, value) -> None:
+        """Hook: value i was accepted while stepping (an input or a tunable parameter)."""
 
     def _refresh_lazy(self) -> None:
         self._lazy_dirty = False
@@ -534,16 +578,21 @@ class AdapterBase(Fmi2Slave):
                        f"state, further steps are discarded until a valid state is set")
             return
         try:
-            self._values[:] = state["values"]
-            self.time = state["time"]
-            self._mode = state["mode"]
-            self._failed = state["failed"]
-            self._pending = state["pending"]
-            self._lazy_dirty = state["lazy_dirty"]
-            self._init_dirty = state["init_dirty"]
-            self.restore_internal(state["internal"])
+            self.restore_internal(state["internal"], state["values"])
+        except StateRejected as exc:
+            self._fail(f"setFMUstate: rejected state ({exc}); the FMU kept its previous state, "
+                       f"further steps are discarded until a valid state is set")
+            return
         except Exception as exc:  # noqa: BLE001
             self._fail(f"setFMUstate failed, the FMU state is undefined: {_describe(exc)}")
+            return
+        self._values[:] = state["values"]
+        self.time = state["time"]
+        self._mode = state["mode"]
+        self._failed = state["failed"]
+        self._pending = state["pending"]
+        self._lazy_dirty = state["lazy_dirty"]
+        self._init_dirty = state["init_dirty"]
 
     @classmethod
     def _fmu_state_to_bytes(cls, state) -> bytes:
@@ -686,6 +735,316 @@ class AdapterBase(Fmi2Slave):
         if deps is not None:
             attrs["dependencies"] = " ".join(str(j + 1) for j in sorted(self._VR[d] for d in deps))
         return attrs
+
+
+# ====================================================================================
+# ComponentAdapter: an FMU slave over a `models.components.Component`
+# ====================================================================================
+
+_FMI_KEYS = frozenset({"depends_on", "init_depends_on", "lazy", "exact", "variability", "nominal"})
+
+
+def component_variables(component_cls, fmi: Optional[dict] = None) -> tuple[Var, ...]:
+    """The FMI variables of a component class: its VARIABLES (name, causality, type, start,
+    unit, display unit, range, variability, description) in its order, plus the FMI-only
+    metadata ``fmi`` = {name: {key: value}} with the keys
+
+    * ``depends_on``: inputs an output depends on within a step (default: () for outputs
+      that the adapter updates only in doStep/initialization, None = all inputs for lazy ones);
+    * ``init_depends_on``: knowns an output depends on in Initialization Mode (default None:
+      all knowns);
+    * ``lazy``: the output is computed by the component's ``derived()`` only when read;
+    * ``exact``: the output's initial value is the component's start value (initial="exact");
+      by default outputs are initial="calculated" (computed by the component's initialize);
+    * ``variability``, ``nominal``: override or add these attributes.
+    """
+    fmi = fmi or {}
+    comp_vars = tuple(component_cls.VARIABLES)
+    names = {v.name for v in comp_vars}
+    unknown = sorted(set(fmi) - names)
+    if unknown:
+        raise ValueError(f"{component_cls.__name__}: FMI metadata for unknown variables {unknown}")
+    out = []
+    for cv in comp_vars:
+        meta = dict(fmi.get(cv.name, {}))
+        bad = sorted(set(meta) - _FMI_KEYS)
+        if bad:
+            raise ValueError(f"{component_cls.__name__}.{cv.name}: unknown FMI metadata {bad}")
+        is_out = cv.causality == "output"
+        lazy = bool(meta.get("lazy", False))
+        start = cv.start if (not is_out or meta.get("exact", False)) else None
+        kind = cv.type
+        num = (lambda x: None if x is None else float(x)) if kind == REAL else \
+              (lambda x: None if x is None else int(x))
+        if start is not None and kind == REAL and not isinstance(start, bool):
+            start = float(start)
+        out.append(Var(
+            cv.name, kind, cv.causality, meta.get("variability", cv.effective_variability),
+            cv.description, start=start,
+            unit=(cv.unit or "1") if kind == REAL else None,
+            display_unit=cv.display_unit if kind == REAL else None,
+            min=num(cv.min) if kind in (REAL, INTEGER) else None,
+            max=num(cv.max) if kind in (REAL, INTEGER) else None,
+            nominal=meta.get("nominal"),
+            depends_on=meta.get("depends_on", (None if lazy else ()) if is_out else None),
+            init_depends_on=meta.get("init_depends_on"),
+            lazy=lazy))
+    return tuple(out)
+
+
+_PACKAGES: dict = {}
+
+
+def import_package(package: str) -> dict:
+    """Import every module of `package` now and return them by short name.
+
+    An FMU's bundled code must be imported while its extraction folder exists: hosts
+    delete the folder after use (fmpy's simulate_fmu does), while the modules stay in
+    sys.modules for the next instance; a module imported lazily later would not be found.
+    The first call's result is kept: pythonfmu 0.7 executes the slave script again at
+    every fmi2Instantiate (to find the slave class), possibly after the folder the
+    package was imported from is gone.
+    """
+    mods = _PACKAGES.get(package)
+    if mods is None:
+        import importlib
+        import pkgutil
+
+        pkg = importlib.import_module(package)
+        mods = {}
+        for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
+            mods[info.name] = importlib.import_module(f"{package}.{info.name}")
+        _PACKAGES[package] = mods
+    return dict(mods)
+
+
+def _tuple_getter(names):
+    """A function dict -> tuple of the values of `names` (operator.itemgetter, always a tuple)."""
+    from operator import itemgetter
+
+    if len(names) == 1:
+        name = names[0]
+        return lambda d: (d[name],)
+    return itemgetter(*names)
+
+
+def _runs(pairs):
+    """[(vr, name)] -> [(first vr, last vr + 1, getter)] over runs of consecutive value references."""
+    runs, cur = [], []
+    for vr, name in pairs:
+        if cur and vr != cur[-1][0] + 1:
+            runs.append(cur)
+            cur = []
+        cur.append((vr, name))
+    if cur:
+        runs.append(cur)
+    return tuple((r[0][0], r[-1][0] + 1, _tuple_getter([n for _, n in r])) for r in runs)
+
+
+class ComponentAdapter(AdapterBase):
+    """An FMU over a component of `models.components`: no model logic of its own.
+
+    The subclass sets ``COMPONENT`` (the component class; its MODEL_NAME is the model
+    identifier and must be the subclass's name), ``FMI`` (FMI-only metadata, see
+    `component_variables`) and optionally ``RESOURCE_DEFAULTS`` = {String parameter:
+    file in the FMU's resources used when the parameter is left empty}.
+
+    Data flow. The variables live in the adapter's value list (what FMI get/set see,
+    what the FMU state snapshots); the component holds the same values by name:
+
+    * initialization: a fresh component gets every parameter and input (`Component.set`),
+      then `initialize(t0)`; its outputs are copied into the value list;
+    * stepping: an accepted input or tunable parameter is written through to the
+      component's ``values`` at once (only what the master sets, nothing per step);
+      `do_step` is the component's; afterwards its non-lazy outputs are copied back
+      (one C-level itemgetter per run of consecutive value references);
+    * lazy outputs: the component's ``derived()`` when one of them is read after a change;
+    * FMU state: the component's own ``get_state()`` (JSON-able, whatever internal state it
+      has: integrator state, turbulence generator, guidance) without its ``values``, which
+      the variables carry; restored in place when the snapshot's fixed parameters are the
+      ones the component was initialized with, otherwise into a component initialized with
+      them; a component that refuses the state (its set_state validates) is rolled back.
+    """
+
+    COMPONENT: ClassVar[Any] = None
+    FMI: ClassVar[dict] = {}
+    RESOURCE_DEFAULTS: ClassVar[dict] = {}
+
+    _NAMES: ClassVar[tuple]
+    _PUSH: ClassVar[tuple]
+    _OUT_RUNS: ClassVar[tuple]
+    _LAZY_PAIRS: ClassVar[tuple]
+    _FIXED: ClassVar[tuple]
+    _REAL_SETTABLE: ClassVar[frozenset]
+
+    def __init_subclass__(cls, **kwargs):
+        comp = cls.__dict__.get("COMPONENT")
+        if comp is not None:
+            if cls.__name__ != comp.MODEL_NAME:
+                raise ValueError(f"{cls.__name__}: the slave class must be named like the component's "
+                                 f"MODEL_NAME {comp.MODEL_NAME!r} (the FMU's model identifier)")
+            cls.VARIABLES = component_variables(comp, cls.__dict__.get("FMI", {}))
+            cls.MODEL_IDENTIFIER = comp.MODEL_NAME
+        super().__init_subclass__(**kwargs)
+        if comp is None:
+            return
+        spec = cls._SPEC
+        for name in cls.RESOURCE_DEFAULTS:
+            v = spec[cls._VR[name]] if name in cls._VR else None
+            if v is None or v.type != STRING or v.causality != "parameter":
+                raise ValueError(f"{cls.__name__}: RESOURCE_DEFAULTS names {name!r}, not a String parameter")
+        cls._NAMES = tuple(v.name for v in spec)
+        cls._PUSH = tuple((i, v.name) for i, v in enumerate(spec) if v.causality in ("parameter", "input"))
+        cls._OUT_RUNS = _runs([(i, v.name) for i, v in enumerate(spec) if v.causality == "output" and not v.lazy])
+        cls._LAZY_PAIRS = tuple((i, v.name) for i, v in enumerate(spec) if v.lazy)
+        cls._FIXED = tuple(i for i, v in enumerate(spec) if v.causality == "parameter" and v.variability == "fixed")
+        cls._REAL_SETTABLE = cls._STEP_SETTABLE[REAL]
+        if cls._LAZY_PAIRS and not callable(getattr(comp, "derived", None)):
+            raise ValueError(f"{cls.__name__}: lazy outputs need {comp.__name__}.derived()")
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.comp = None            # the component, once initialized
+        self._cv = None             # its values dict (replaced by its set_state: re-read then)
+        self._comp_key = None       # the fixed parameters it was initialized with
+
+    # ---- helpers --------------------------------------------------------------------
+    def _attach(self, comp, key) -> None:
+        self.comp, self._cv, self._comp_key = comp, comp.values, key
+
+    def _key(self, values) -> tuple:
+        return tuple(values[i] for i in self._FIXED)
+
+    def resource_path(self, name: str) -> str:
+        """Absolute path of a file in this instance's resources folder (raises if missing)."""
+        import os
+        import urllib.parse
+
+        res = self.resources or ""
+        if res.startswith("file:"):
+            res = urllib.parse.unquote(urllib.parse.urlparse(res).path)
+        elif not os.path.isdir(res) and "%" in res:
+            res = urllib.parse.unquote(res)
+        path = os.path.join(res, name)
+        if not os.path.isfile(path):
+            raise StepRejected(f"the FMU resource {path!r} is missing")
+        return path
+
+    def _component_value(self, i: int, value):
+        name = self._NAMES[i]
+        if name in self.RESOURCE_DEFAULTS and not value.strip():
+            return self.resource_path(self.RESOURCE_DEFAULTS[name])
+        return value
+
+    def _new_component(self, values, inputs: bool = True):
+        comp = self.COMPONENT()
+        for i, name in self._PUSH:
+            if inputs or self._SPEC[i].causality == "parameter":
+                comp.set(name, self._component_value(i, values[i]))
+        return comp
+
+    def _pull_outputs(self) -> None:
+        v, cv = self._values, self._cv
+        for a, b, get in self._OUT_RUNS:
+            v[a:b] = get(cv)
+
+    # ---- AdapterBase hooks --------------------------------------------------------------
+    def initialize(self) -> None:
+        comp = self._new_component(self._values)
+        comp.initialize(self.time)
+        self._attach(comp, self._key(self._values))
+        self._pull_outputs()
+
+    def step(self, t: float, h: float) -> None:
+        comp = self.comp
+        if comp is None:
+            raise StepRejected("the component is not initialized")
+        comp.do_step(t, h)
+        v, cv = self._values, self._cv
+        for a, b, get in self._OUT_RUNS:
+            v[a:b] = get(cv)
+
+    def update_lazy(self) -> None:
+        v = self._values
+        if self.comp is None or not self.comp.initialized:
+            for i, _name in self._LAZY_PAIRS:
+                v[i] = math.nan
+            return
+        d = self.comp.derived()
+        for i, name in self._LAZY_PAIRS:
+            v[i] = d[name]
+
+    def _accepted(self, i: int, value) -> None:
+        if self._cv is not None:
+            self._cv[self._NAMES[i]] = value
+
+    def set_real(self, vrs, values):
+        if self._mode is STEPPING:
+            try:
+                if self._REAL_SETTABLE.issuperset(vrs):
+                    store, cv, names = self._values, self._cv, self._NAMES
+                    if cv is not None:
+                        for i, value in zip(vrs, values):
+                            store[i] = value
+                            cv[names[i]] = value
+                    else:
+                        for i, value in zip(vrs, values):
+                            store[i] = value
+                    self._lazy_dirty = True
+                    return
+            except TypeError:
+                pass
+        self._set_checked(vrs, values, REAL)
+
+    # ---- FMU state ----------------------------------------------------------------------
+    def internal_state(self) -> dict:
+        if self.comp is None:
+            return {"component": None}
+        s = dict(self.comp.get_state())
+        s.pop("values", None)
+        # a deep copy in plain JSON types (fails here, not at serialization, if it is not JSON-able)
+        return {"component": json.loads(json.dumps(s, allow_nan=True))}
+
+    @classmethod
+    def validate_internal(cls, internal) -> dict:
+        if not isinstance(internal, dict) or set(internal) != {"component"}:
+            raise ValueError("internal state must be {'component': ...}")
+        c = internal["component"]
+        if c is None:
+            return {"component": None}
+        if not isinstance(c, dict) or c.get("model") != cls.COMPONENT.MODEL_NAME or "values" in c:
+            raise ValueError(f"the component state is not a {cls.COMPONENT.MODEL_NAME} state")
+        return {"component": c}
+
+    def restore_internal(self, internal, values) -> None:
+        c = internal["component"]
+        if c is None:
+            self.comp, self._cv, self._comp_key = None, None, None
+            return
+        full = json.loads(json.dumps(c, allow_nan=True))        # never alias the snapshot
+        full["values"] = dict(zip(self._NAMES, values))
+        key = self._key(values)
+        comp = self.comp
+        if comp is not None and key == self._comp_key:
+            backup = comp.get_state()
+            try:
+                comp.set_state(full)
+            except Exception as exc:  # noqa: BLE001 - the component validates; roll back
+                comp.set_state(backup)
+                self._attach(comp, self._comp_key)
+                raise StateRejected(_describe(exc)) from None
+            self._attach(comp, key)
+            return
+        # another configuration (or none yet): a component initialized with the snapshot's
+        # parameters (inputs at their start values: they only shape the state it replaces)
+        try:
+            fresh = self._new_component(values, inputs=False)
+            fresh.initialize(float(c.get("time", 0.0)) if isinstance(c.get("time"), (int, float))
+                             else 0.0)
+            fresh.set_state(full)
+        except Exception as exc:  # noqa: BLE001
+            raise StateRejected(f"cannot rebuild the component for this state: {_describe(exc)}") from None
+        self._attach(fresh, key)
 
 
 def _initial_value(v: Var):

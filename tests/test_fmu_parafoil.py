@@ -2,6 +2,8 @@
 
 Layers: adapter tests call the slave class from the source tree directly; integration
 tests use the FMU built once per session (`built_fmus`) through fmpy, as a master would.
+The slave is a `common.ComponentAdapter` over `models.components.ParafoilComponent`: the
+interface is the component's, the physics (trim, input checks, RK4, derived outputs) too.
 Expected glide figures: the brief's steady glide of the 135 kg vehicle at mu = 9 deg,
 no brakes (descent about 4.4 m/s, u_c about 11.8 m/s); exactness figures: the FMU must
 reproduce the model's own `trim` + `integrate_step` to the last bit (it holds no physics).
@@ -31,12 +33,12 @@ from fmpy.validation import validate_fmu
 from parafoil_cosim.fmus import build as fmu_build
 from parafoil_cosim.fmus import common
 from parafoil_cosim.fmus.parafoil9dof import Parafoil9DOF
-from parafoil_cosim.models import dynamics, integrators, trim as trim_mod
-from parafoil_cosim.models.vehicle import default_vehicle
+from parafoil_cosim.models import components, dynamics, integrators, trim as trim_mod
+from parafoil_cosim.models.vehicle import DEFAULT_VEHICLE_FILE, default_vehicle
 
 MU9 = math.radians(9.0)
 DERIVED = ("alpha_p", "beta_p", "V_a", "gamma", "ground_speed", "F_c_n", "F_c_e", "F_c_d")
-PARAMETERS = ("mu", "x0_n", "y0_e", "h0", "psi0", "start_trimmed", "n_substeps", "vehicle_file")
+PARAMETERS = ("mu", "x0_n", "y0_e", "h0", "psi0", "start_trimmed", "V0", "n_substeps", "vehicle_file")
 FMI_DISCARD = 2
 FMI_ERROR = 3
 
@@ -134,7 +136,7 @@ def fmu(built_fmus):
 def resources(tmp_path_factory):
     """A resources folder as the FMU has it, for driving the slave class directly."""
     d = tmp_path_factory.mktemp("resources")
-    (d / "vehicle.json").write_bytes(fmu_build.vehicle_json())
+    (d / "vehicle.toml").write_bytes(fmu_build.vehicle_toml())
     return d
 
 
@@ -150,16 +152,28 @@ def direct_slave(resources, **values):
 
 # ----- adapter: declarations ---------------------------------------------------------------
 
-def test_interface_is_generated_from_the_model_tables():
-    spec = {v.name: v for v in Parafoil9DOF.VARIABLES}
+def test_interface_is_generated_from_the_component():
+    """The FMU's variables are ParafoilComponent.VARIABLES, in order, with their attributes."""
     names = [v.name for v in Parafoil9DOF.VARIABLES]
-    assert names == list(dynamics.INPUT_NAMES + dynamics.STATE_NAMES + DERIVED + PARAMETERS)
+    assert names == [v.name for v in components.ParafoilComponent.VARIABLES]
+    assert names == list(PARAMETERS + dynamics.INPUT_NAMES + dynamics.STATE_NAMES + DERIVED)
+    spec = {v.name: v for v in Parafoil9DOF.VARIABLES}
+    for cv in components.ParafoilComponent.VARIABLES:
+        v = spec[cv.name]
+        assert (v.causality, v.type, v.description, v.min, v.max) == \
+            (cv.causality, cv.type, cv.description, cv.min, cv.max), cv.name
+        assert v.variability == cv.effective_variability
+        if cv.type == "Real":
+            assert (v.unit, v.display_unit) == (cv.unit, cv.display_unit), cv.name
+        if cv.causality != "output":
+            assert v.start == cv.start and type(v.start) is type(cv.start), cv.name
     for name, unit, desc in zip(dynamics.STATE_NAMES, dynamics.STATE_UNITS, dynamics.STATE_DESCRIPTIONS):
         assert (spec[name].unit, spec[name].description, spec[name].causality) == (unit, desc, "output")
+        assert spec[name].depends_on == () and not spec[name].lazy      # computed in doStep only
     for name, unit in zip(dynamics.INPUT_NAMES, dynamics.INPUT_UNITS):
         assert (spec[name].unit, spec[name].causality) == (unit, "input")
+    assert all(spec[n].lazy for n in DERIVED)
     assert (spec["delta_a"].min, spec["delta_a"].max) == (-dynamics.DELTA_A_MAX, dynamics.DELTA_A_MAX)
-    assert (spec["rho"].min, spec["rho"].max) == dynamics.RHO_RANGE
 
 
 def test_declaration_errors_are_caught_when_the_class_is_defined():
@@ -170,6 +184,13 @@ def test_declaration_errors_are_caught_when_the_class_is_defined():
         class _BadDep(common.AdapterBase):   # noqa: F841
             VARIABLES = (common.Var("y", "Real", "output", "continuous", "an output", unit="1",
                                     depends_on=("nope",)),)
+    with pytest.raises(ValueError, match="unknown variables"):
+        common.component_variables(components.ParafoilComponent, {"no_such": {"lazy": True}})
+    with pytest.raises(ValueError, match="unknown FMI metadata"):
+        common.component_variables(components.ParafoilComponent, {"h": {"lazzy": True}})
+    with pytest.raises(ValueError, match="named like the component"):
+        class Plant(common.ComponentAdapter):   # noqa: F841
+            COMPONENT = components.ParafoilComponent
 
 
 # ----- adapter: behaviour of the class itself ---------------------------------------------------
@@ -213,23 +234,49 @@ def test_state_bytes_from_anywhere_are_validated_not_trusted(resources):
         "future version": good[:8] + struct.pack("<H", 99) + good[10:],
         "pickle": b"\x80\x04\x95" + b"\x00" * 60,
     }
-    # a correct checksum over a hostile payload: wrong model, huge sub-step count, non-finite state
+    # a correct checksum over a hostile payload: wrong model, huge sub-step count, bad structure
     doc = json.loads(good[head:])
-    hostile = []
-    for change in (lambda d: d.update(model="Other"),
-                   lambda d: d["state"]["values"].__setitem__(Parafoil9DOF._VR["n_substeps"], 2 ** 30),
-                   lambda d: d["state"]["internal"].__setitem__("x", [1e400] * 18),
-                   lambda d: d["state"].__setitem__("mode", "hacked"),
-                   lambda d: d["state"].__setitem__("values", [[[[]]]])):
-        d = json.loads(json.dumps(doc))
-        change(d)
-        payload = json.dumps(d).encode()
-        hostile.append(common.STATE_HEADER.pack(common.STATE_MAGIC, 1, 0, len(payload),
-                                                __import__("hashlib").sha256(payload).digest()) + payload)
+    hostile = [_sealed(doc, change) for change in (
+        lambda d: d.update(model="Other"),
+        lambda d: d["state"]["values"].__setitem__(Parafoil9DOF._VR["n_substeps"], 2 ** 30),
+        lambda d: d["state"].__setitem__("mode", "hacked"),
+        lambda d: d["state"].__setitem__("values", [[[[]]]]),
+        lambda d: d["state"]["internal"].__setitem__("component", [1, 2]),
+        lambda d: d["state"]["internal"]["component"].__setitem__("model", "WindAtmosphere"),
+        lambda d: d["state"]["internal"]["component"].__setitem__("values", {"n_substeps": 2 ** 30}))]
     rng = random.Random(5)
     fuzz = [bytes(rng.randrange(256) for _ in range(rng.randrange(200))) for _ in range(50)]
     for data in list(bad.values()) + hostile + fuzz:
         assert isinstance(Parafoil9DOF._fmu_state_from_bytes(data), common.InvalidState)
+
+
+def _sealed(doc, change):
+    """Serialized-state bytes of `doc` after `change`, with a correct header and checksum."""
+    d = json.loads(json.dumps(doc))
+    change(d)
+    payload = json.dumps(d).encode()
+    return common.STATE_HEADER.pack(common.STATE_MAGIC, 1, 0, len(payload),
+                                    __import__("hashlib").sha256(payload).digest()) + payload
+
+
+def test_a_state_the_component_refuses_is_rejected_and_nothing_changes(resources):
+    """A well-formed document with a non-finite plant state: the component's own validation
+    refuses it when it is set; the FMU keeps its state and says why."""
+    s = direct_slave(resources)
+    s.do_step(0.0, 0.01)
+    good = Parafoil9DOF._fmu_state_to_bytes(s._get_fmu_state())
+    doc = json.loads(good[common.STATE_HEADER.size:])
+    data = _sealed(doc, lambda d: d["state"]["internal"]["component"].__setitem__("x", [1e400] * 18))
+    state = Parafoil9DOF._fmu_state_from_bytes(data)
+    assert isinstance(state, dict)                       # well-formed: deep checks happen on restore
+    s.do_step(0.01, 0.01)
+    before = list(s._values), list(s.comp.x)
+    s._set_fmu_state(state)
+    assert any("rejected state" in m.msg and "finite" in m.msg for m in s.log_queue)
+    assert (list(s._values), list(s.comp.x)) == before
+    assert s.do_step(0.02, 0.01) is False                # latched until a valid state is set
+    s._set_fmu_state(Parafoil9DOF._fmu_state_from_bytes(good))
+    assert s.do_step(0.01, 0.01) is True
 
 
 def test_log_messages_are_printf_safe(resources):
@@ -254,9 +301,11 @@ def test_archive_bundles_the_model_under_a_build_unique_name(fmu):
     assert m, slave
     package = m.group(1)
     assert info["package"] == package and info["model_identifier"] == "Parafoil9DOF"
-    for module in ("__init__", "dynamics", "integrators", "trim", "vehicle", "errors", "fmu_common"):
+    for module in ("__init__", "components", "dynamics", "integrators", "trim", "vehicle", "errors",
+                   "fmu_common"):
         assert f"resources/{package}/{module}.py" in names
-    assert "resources/vehicle.json" in names and "binaries/linux64/Parafoil9DOF.so" in names
+    assert "resources/vehicle.toml" in names and "binaries/linux64/Parafoil9DOF.so" in names
+    assert f"resources/{package}/components.py" in names
     assert "class Parafoil9DOF(" in sources[f"resources/{slave}.py"]
     for name, text in sources.items():
         assert not re.search(r"^\s*(from|import) parafoil_cosim", text, re.MULTILINE), name
@@ -290,7 +339,7 @@ def test_model_description_is_complete(fmu):
     assert float(v["rho"].min) > 0
     assert float(v["mu"].start) == MU9 and v["mu"].displayUnit == "deg"      # exact, not 16 digits
     assert (v["mu"].min, v["mu"].max) == ("-0.5", "0.5")
-    assert v["n_substeps"].variability == "tunable" and v["h0"].variability == "fixed"
+    assert v["n_substeps"].variability == "fixed" and v["h0"].variability == "fixed"     # as declared
     assert v["start_trimmed"].start == "true" and float(v["h0"].start) == 1000.0
     for name in dynamics.STATE_NAMES + DERIVED:
         assert (v[name].causality, v[name].initial, v[name].start) == ("output", "calculated", None)
@@ -440,10 +489,11 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
         package = slave_name[: -len("_slave")]
         slave = sys.modules[slave_name]
         assert slave.Parafoil9DOF.__module__ == slave_name
-        assert slave.integrators.__name__ == package + ".integrators"
-        assert slave.integrators.integrate_step is not sabotage
+        assert slave.Parafoil9DOF.COMPONENT.__module__ == package + ".components"
+        bundled_integrators = sys.modules[package + ".integrators"]
+        assert bundled_integrators.integrate_step is not sabotage
         root = Path(fmu_build.MODELS_DIR).resolve().parent
-        for mod in (slave, slave.dynamics, slave.integrators, slave._common):
+        for mod in (slave, slave.components, slave.dynamics, bundled_integrators, slave._common):
             assert root not in Path(mod.__file__).resolve().parents
             assert "resources" in Path(mod.__file__).parts
     assert w_c == pytest.approx(4.4, abs=0.15)
@@ -534,10 +584,11 @@ def test_missing_vehicle_file_is_reported(fmu, tmp_path):
 
 def test_vehicle_file_parameter_loads_another_vehicle(fmu, tmp_path):
     """A payload twice as heavy glides about sqrt(W2/W1) faster (steady glide: L, D ~ V^2)."""
-    doc = fmu_build.vehicle_document()
-    doc["payload"]["mass"]["value"] *= 2.0
-    path = tmp_path / "heavy.json"
-    path.write_text(json.dumps(doc))
+    text = DEFAULT_VEHICLE_FILE.read_text()
+    line = 'mass = { value = 135.0, unit = "kg", source = "Toglia & Vendittelli 2010" }'
+    assert text.count(line) == 1
+    path = tmp_path / "heavy.toml"
+    path.write_text(text.replace(line, line.replace("135.0", "270.0")))
     v = default_vehicle()
     ratio = math.sqrt((2 * v.m_b + v.m_s) / (v.m_b + v.m_s))
     with Host(fmu) as base, Host(fmu, "heavy") as heavy:
@@ -548,7 +599,7 @@ def test_vehicle_file_parameter_loads_another_vehicle(fmu, tmp_path):
     assert w1 / w0 == pytest.approx(ratio, rel=0.05)
 
 
-def test_fixed_parameter_is_refused_while_stepping_tunable_one_is_taken(fmu):
+def test_fixed_parameter_is_refused_while_stepping(fmu):
     with Host(fmu) as host:
         host.init()
         run(host, 2)
@@ -557,13 +608,12 @@ def test_fixed_parameter_is_refused_while_stepping_tunable_one_is_taken(fmu):
         with pytest.raises(FMICallException):
             host.fmu.doStep(0.02, 0.01)                              # the refusal is reported
         host.fmu.doStep(0.02, 0.01)
-        host.fmu.setInteger(host.vr("n_substeps"), [0])               # outside [1, 1000]
-        assert "n_substeps = 0" in host.errors()[-1]
+        host.fmu.setInteger(host.vr("n_substeps"), [5])               # fixed as well (component)
+        assert "parameter n_substeps is fixed" in host.errors()[-1]
         with pytest.raises(FMICallException):
             host.fmu.doStep(0.03, 0.01)
-        host.fmu.setInteger(host.vr("n_substeps"), [5])
         host.fmu.doStep(0.03, 0.01)
-        assert host.fmu.getInteger(host.vr("n_substeps")) == [5]
+        assert host.fmu.getInteger(host.vr("n_substeps")) == [1]
         assert host.fmu.getReal(host.vr("mu")) == [MU9]
 
 

@@ -1,10 +1,12 @@
 """Thin pythonfmu adapters over `parafoil_cosim.models`, and their build.
 
-* `common`: the adapter base (`AdapterBase`, `Var`): declared variables, enriched
-  modelDescription, full FMU state without pickle, errors logged instead of raised.
-* `parafoil9dof`: the Parafoil9DOF slave template (the 9-DOF plant).
+* `common`: the adapter base (`AdapterBase`, `ComponentAdapter`, `Var`): variables generated
+  from a component's declarations (`models.components`), an enriched modelDescription, the
+  full FMU state without pickle, errors logged instead of raised.
+* `parafoil9dof`, `wind_atmosphere`, `ndi_controller`: the three slave templates
+  (Parafoil9DOF, WindAtmosphere, NDIController), each a few lines over its component.
 * `build`: `build_fmus(out_dir, names=None)`; bundles the model package into each FMU
-  under a name unique to the FMU and build.
+  under a name unique to the FMU and its content.
 * `host_env`: the environment (LD_PRELOAD of libpython, PYTHONHOME, PYTHONPATH) a C/C++
   FMI importer needs for these FMUs.
 """

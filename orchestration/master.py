@@ -19,7 +19,9 @@ recorded so far stay available (`CoSimError.partial`).
 
 from __future__ import annotations
 
+import atexit
 import math
+import shutil
 import sys
 import time as _time
 from dataclasses import dataclass, field
@@ -108,6 +110,8 @@ class FMUUnit:
         key = self.path
         if key not in FMUUnit._extracted:
             FMUUnit._extracted[key] = extract(self.path)
+            if len(FMUUnit._extracted) == 1:
+                atexit.register(FMUUnit._cleanup)
         self.unzipdir = FMUUnit._extracted[key]
         md = read_model_description(self.path)
         if md.coSimulation is None or md.coSimulation.modelIdentifier != model:
@@ -128,6 +132,13 @@ class FMUUnit:
                              modelIdentifier=model, instanceName=instance)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
         self._ct = (ctypes, fmi2Real, fmi2ValueReference)
+
+    @staticmethod
+    def _cleanup():
+        """Remove the folders this process extracted FMUs into."""
+        for d in FMUUnit._extracted.values():
+            shutil.rmtree(d, ignore_errors=True)
+        FMUUnit._extracted.clear()
 
     def _vr(self, name):
         v = self.vars.get(name)
@@ -369,11 +380,15 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
     touchdown = None
     wall0 = _time.perf_counter()
     k = 0
+    last_sched = [None] * len(sched_items)
     try:
         for k in range(n_steps):
             t = t0 + k * h
-            for inst_s, var_s, points in sched_items:
-                units[inst_s].set_input(var_s, _schedule_value(points, t))
+            for j, (inst_s, var_s, points) in enumerate(sched_items):
+                v = _schedule_value(points, t)
+                if v != last_sched[j]:      # piecewise constant: set only on a change
+                    units[inst_s].set_input(var_s, v)
+                    last_sched[j] = v
             if jacobi:
                 snapshot = list(latest)
                 for unit, src, _off in plan:
@@ -392,7 +407,7 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
                         unit.set_inputs([latest[i] for i in src])
                     unit.do_step(t, h)
                     latest[a:b] = unit.get_outputs()
-            times[k + 1] = t + h
+            times[k + 1] = t0 + (k + 1) * h
             rows[k + 1, :len(columns)] = latest
             for j, (inst_s, var_s, points) in enumerate(sched_items):
                 rows[k + 1, len(columns) + j] = _schedule_value(points, t)

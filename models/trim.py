@@ -17,6 +17,8 @@ has no yaw stiffness) and are reported apart, not counted for the verdict.
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -267,6 +269,26 @@ def _alpha_of(z, params, da, ds, rho):
 
 def trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
          vehicle: Vehicle | None = None, rho: float = 1.225) -> TrimResult:
+    """The trim the vehicle settles in at these controls (see `_trim`).
+
+    Trims are memoised per (vehicle, controls, density): a campaign's runs and every FMU
+    instance start from the same few trims. Each call returns its own copy.
+    """
+    from .vehicle import default_vehicle
+    v = vehicle if vehicle is not None else default_vehicle()
+    if mu is not None:
+        v = v.with_rigging(mu)
+    check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
+    return copy.deepcopy(_trim_cached(v, float(delta_a), float(delta_s), float(rho)))
+
+
+@functools.lru_cache(maxsize=256)
+def _trim_cached(vehicle: Vehicle, delta_a: float, delta_s: float, rho: float) -> TrimResult:
+    return _trim(delta_a, delta_s, None, vehicle, rho)
+
+
+def _trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
+          vehicle: Vehicle | None = None, rho: float = 1.225) -> TrimResult:
     """The trim the vehicle settles in at these controls.
 
     The straight glide is the stable trim of lowest angle of attack found at delta_s

@@ -132,6 +132,15 @@ class FMUUnit:
                              modelIdentifier=model, instanceName=instance)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
         self._ct = (ctypes, fmi2Real, fmi2ValueReference)
+        # the raw ctypes functions (fmpy's wrapper costs ~1 us a call, ~10 calls a step);
+        # the status is checked here as fmpy would
+        funcs = getattr(self.fmu, "_functions", {})
+        self._raw = {n: funcs.get(n) for n in ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal")}
+
+    def _check(self, fname, status):
+        if status > 1:    # fmi2Warning
+            names = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
+            raise CoSimError(f"{fname} returned {names.get(status, status)}", self.instance)
 
     @staticmethod
     def _cleanup():
@@ -181,16 +190,28 @@ class FMUUnit:
     def set_inputs(self, values):
         buf = self._in_buf
         buf[:] = values
-        self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, buf)
+        raw = self._raw["fmi2SetReal"]
+        if raw is None:
+            self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, buf)
+        else:
+            self._check("fmi2SetReal", raw(self.fmu.component, self._in_vr, self._n_in, buf))
 
     def set_input(self, name, value):
         self.fmu.setReal([self._vr(name).valueReference], [float(value)])
 
     def do_step(self, t, h):
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        raw = self._raw["fmi2DoStep"]
+        if raw is None:
+            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        else:
+            self._check("fmi2DoStep", raw(self.fmu.component, t, h, 1))
 
     def get_outputs(self):
-        self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_buf)
+        raw = self._raw["fmi2GetReal"]
+        if raw is None:
+            self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_buf)
+        else:
+            self._check("fmi2GetReal", raw(self.fmu.component, self._out_vr, self._n_out, self._out_buf))
         return self._out_buf[:]
 
     def get_state(self):

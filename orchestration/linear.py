@@ -1,0 +1,1094 @@
+"""Linear analysis of the NDI closed loop (issue 6): bandwidths, margins, zero dynamics,
+sampled-data (co-simulation) effects and robustness to an onboard-model mismatch.
+
+The closed loop is built from python-control nonlinear systems on the product's own
+model code, then linearised:
+
+* plant (`plant_system`): the 9-DOF model, its update function calling
+  `models.dynamics.rhs`. States in the heading frame, a one-to-one change of the 18
+  `STATE_NAMES`: (x_n, y_e, h, psi_p) and the 14 reduced states of `models.trim`
+  (attitudes, dpsi = psi_b - psi_p, body rates, velocity of C rotated by psi_p). The
+  dynamics do not depend on the heading in still air, so a steady turn is an
+  equilibrium of every state except positions and heading: one linearisation serves
+  the straight glide and the steady turn alike.
+* controller (`controller_system`): a static system calling
+  `models.controller.NDIController.command` (the laws of eq. 23-24 and 28-29 with the
+  onboard model's yaw-acceleration inversion), in mode 1 (input r_cmd), mode 2 (input
+  psi_cmd) or mode 2 broken at the heading error (input e_psi, fed to the law as
+  psi_cmd = e_psi + psi_p, so the law sees wrap(psi_cmd - psi_p) = e_psi).
+* loops (`control.interconnect`, signals connected by name):
+  inner: r_cmd -> r_p with the inner loop closed (mode 1);
+  outer open: e_psi -> psi_p, inner loop closed, heading loop broken at the heading
+  error; outer closed: psi_cmd -> psi_p (mode 2).
+
+Operating points come from `control.find_operating_point` started at the plant's trim
+(`models.trim`): positions, heading and the neutral dpsi held, the reduced derivatives
+constrained to zero (the redundant one, r_b_dot, identically zero for an axisymmetric
+payload, left out; chosen from the left null vector in general). `control.linearize`
+takes forward differences; it is called with +eps and -eps and the two averaged (a
+central difference). That also gives the describing-function linearisation of the
+|delta_a| terms of the brake model at the symmetric glide, where delta_a = 0 sits on
+the kink of |delta_a|.
+
+Transfer functions are reduced to their minimal (controllable and observable) part by
+an orthogonal Krylov (staircase) reduction before analysis: the exact NDI makes the
+zero dynamics unobservable from r_p, and the structural zero modes (position of C,
+heading, the payload's free spin about its link) are unobservable or uncontrollable.
+
+The checks (tolerance 10 %) and the number each one uses:
+
+* inner: `control.bandwidth` (-3 dB exactly) of the minimal r_cmd -> r_p, compared with
+  the same bandwidth of the ideal loop omega_r/(s + omega_r) (4.988 rad/s for
+  omega_r = 5: the -3 dB point of a first-order lag sits 0.24 % below its pole).
+* outer: the gain-crossover frequency of the broken loop e_psi -> psi_p, compared with
+  the crossover of the ideal cascade omega_r omega_psi / (s (s + omega_r)) (1.873 rad/s
+  for 5 and 2, phase margin 69.5 deg). Not omega_psi itself: with a finite inner loop
+  even the ideal cascade crosses 6.4 % below omega_psi, a design property that would
+  otherwise eat most of the tolerance. The closed loop psi_cmd -> psi_p (poles, -3 dB
+  bandwidth) is reported beside it against the ideal 10/(s^2 + 5 s + 10) (poles
+  -2.5 +- 1.94j, 2.79 rad/s).
+* zero dynamics: every closed-loop mode other than the loop's own poles and the
+  structural neutral modes has a negative real part.
+
+Sampled data (`sampled_loops`): the plant is discretised exactly with a zero-order
+hold at the communication step h (`control.c2d`, 'zoh'); the controller's linearised
+gain acts on the sampled state. Gauss-Seidel (the default system: controller before
+plant) applies the command computed from x(t_k) over [t_k, t_k+1]; Jacobi applies the
+command computed at the previous step (one step of delay, an extra state). The same
+bandwidth (discrete frequency response on the unit circle; python-control 0.10.2's
+`bandwidth` evaluates discrete systems at z = j omega and fails, so `dt_bandwidth`
+does the same -3 dB search on z = exp(j omega h)) and crossover (`stability_margins`)
+are reported per h, and the largest h for which both stay within 10 % of design is
+found by bisection.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..models.controller import NDIConfig, NDIController
+from ..models.dynamics import model_params, rhs
+from ..models.errors import ModelInputError
+from ..models.trim import REDUCED_NAMES, TrimResult, full_state, reduced_jacobian, reduced_state, trim
+from ..models.vehicle import Vehicle, default_vehicle
+
+HF_STATES = ("x_n", "y_e", "h", "psi_p") + REDUCED_NAMES
+HF = {n: i for i, n in enumerate(HF_STATES)}
+TOLERANCE = 0.10
+DB3 = 10.0 ** (-3.0 / 20.0)          # control.bandwidth's "-3 dB exactly"
+DEFAULT_H = (0.002, 0.005, 0.01, 0.02, 0.03, 0.05, 0.1)
+STRUCTURAL_TOL = 1e-6                # |lambda| [1/s] of a structural neutral mode
+
+
+# ----- coordinates ----------------------------------------------------------------------
+
+def hf_to_ned(xh) -> list:
+    """The 18 `STATE_NAMES` values of a heading-frame state."""
+    xh = list(xh)
+    return full_state(xh[4:], xh[0], xh[1], xh[2], xh[3])
+
+
+def ned_to_hf(x) -> np.ndarray:
+    """The heading-frame state of 18 `STATE_NAMES` values (inverse of `hf_to_ned`)."""
+    x = list(x)
+    return np.concatenate([[x[0], x[1], x[2], x[5]], reduced_state(x)])
+
+
+def _hf_rates(xh, d) -> list:
+    """Heading-frame rates from the NED state derivative d at the heading-frame state xh.
+
+    V_h = R(-psi) V_ned, so V_h' = R(-psi) V_ned' + psi' (v_h, -u_h): the same rotating-
+    frame terms as `models.trim.reduced_rhs`.
+    """
+    psi = xh[3]
+    c, s = math.cos(psi), math.sin(psi)
+    psi_dot = d[5]
+    uh, vh = xh[4 + 11], xh[4 + 12]
+    return [d[0], d[1], d[2], psi_dot,
+            d[3], d[4], d[6], d[7], d[8] - psi_dot, d[9], d[10], d[11], d[12], d[13], d[14],
+            c * d[15] + s * d[16] + psi_dot * vh, -s * d[15] + c * d[16] - psi_dot * uh, d[17]]
+
+
+# ----- python-control systems --------------------------------------------------------------
+
+def plant_system(vehicle: Vehicle, delta_s: float = 0.0, rho: float = 1.225, name: str = "parafoil"):
+    """The 9-DOF plant as a `control.nlsys`: input delta_a, states and outputs `HF_STATES`."""
+    import control
+    P = model_params(vehicle)
+    ds, rho = float(delta_s), float(rho)
+
+    def update(t, x, u, params):
+        return _hf_rates(x, rhs(t, hf_to_ned(x), (u[0], ds, 0.0, 0.0, 0.0, rho), P))
+
+    return control.nlsys(update, lambda t, x, u, params: x, inputs=["delta_a"], outputs=list(HF_STATES),
+                         states=list(HF_STATES), name=name)
+
+
+COMMANDS = {"yaw_rate": "r_cmd", "heading": "psi_cmd", "heading_error": "e_psi"}
+
+
+def controller_system(ctrl: NDIController, mode: str, delta_s: float = 0.0, rho: float = 1.225,
+                      name: str = "controller"):
+    """The NDI controller as a static `control.nlsys`: inputs `HF_STATES` and the command
+    (r_cmd, psi_cmd or e_psi for mode 'yaw_rate', 'heading', 'heading_error'), output delta_a."""
+    import control
+    if mode not in COMMANDS:
+        raise ModelInputError(f"controller mode {mode!r}; expected one of {', '.join(COMMANDS)}")
+    ds, rho = float(delta_s), float(rho)
+    wind = (0.0, 0.0, 0.0)
+    i_psi = HF["psi_p"]
+
+    def output(t, x, u, params):
+        xh = u[:18]
+        c = float(u[18])
+        xn = hf_to_ned(xh)
+        if mode == "yaw_rate":
+            o = ctrl.command(xn, ds, wind, rho, mode=1, r_cmd=c)
+        elif mode == "heading":
+            o = ctrl.command(xn, ds, wind, rho, mode=2, psi_cmd=c)
+        else:
+            o = ctrl.command(xn, ds, wind, rho, mode=2, psi_cmd=c + float(xh[i_psi]))
+        return [o.delta_a]
+
+    return control.nlsys(None, output, inputs=list(HF_STATES) + [COMMANDS[mode]], outputs=["delta_a"],
+                         name=name)
+
+
+def closed_loop(plant, controller, name: str):
+    """plant + controller, connected by signal name; input the command, outputs the
+    states and delta_a."""
+    import control
+    cmd = controller.input_labels[-1]
+    return control.interconnect([plant, controller], inplist=[cmd], outlist=list(HF_STATES) + ["delta_a"],
+                                inputs=[cmd], outputs=list(HF_STATES) + ["delta_a"], states=list(HF_STATES),
+                                name=name)
+
+
+def linearize_central(sys, x, u, eps: float = 1e-6):
+    """`control.linearize` at +eps and -eps, averaged: a central-difference linearisation."""
+    import control
+    a = control.linearize(sys, x, u, eps=eps)
+    b = control.linearize(sys, x, u, eps=-eps)
+    return control.ss(0.5 * (a.A + b.A), 0.5 * (a.B + b.B), 0.5 * (a.C + b.C), 0.5 * (a.D + b.D),
+                      inputs=sys.input_labels, outputs=sys.output_labels,
+                      states=sys.state_labels if sys.nstates else 0)
+
+
+# ----- operating points ---------------------------------------------------------------------
+
+def redundant_reduced_equation(tr: TrimResult, vehicle: Vehicle) -> int:
+    """Index (in REDUCED_NAMES) of the reduced equation implied by the others: the largest
+    entry of the left null vector of dg/dz with the neutral dpsi column removed."""
+    J = reduced_jacobian(tr.z, (tr.delta_a, tr.delta_s, 0.0, 0.0, 0.0, tr.rho), model_params(vehicle))
+    i_dpsi = REDUCED_NAMES.index("dpsi")
+    U, s, _ = np.linalg.svd(np.delete(J, i_dpsi, axis=1))
+    return int(np.argmax(np.abs(U[:, -1])))
+
+
+def operating_point(loop, x_guess, command: float, drop: int):
+    """Closed-loop operating point by `control.find_operating_point`: positions, heading and
+    dpsi held at the guess, the command input fixed, the reduced derivatives (but the
+    redundant one) zero. Returns (x, u)."""
+    import control
+    ix = [HF["x_n"], HF["y_e"], HF["h"], HF["psi_p"], HF["dpsi"]]
+    idx = [4 + j for j in range(14) if j != drop]
+    with warnings.catch_warnings():
+        # python-control 0.10.2 counts every output as a constraint in its degrees-of-freedom
+        # warning even when no output values are given (y0 None): 13 unknowns, 13 equations here
+        warnings.filterwarnings("ignore", message="number of constraints")
+        op = control.find_operating_point(loop, np.asarray(x_guess, dtype=float), [command], iu=[0], ix=ix,
+                                          idx=idx, return_result=True)
+    x = np.asarray(op.states, dtype=float)
+    d = np.asarray(loop._rhs(0.0, x, np.array([command])))
+    res = float(np.max(np.abs(d[4:])))
+    if not op.result.success or res > 1e-8:
+        raise ModelInputError(f"no closed-loop operating point found (residual {res:.3g}): "
+                              f"{op.result.message}")
+    return x, np.array([command])
+
+
+def turn_guess(ctrl: NDIController, vehicle: Vehicle, r_cmd: float, delta_s: float = 0.0, rho: float = 1.225,
+               step: float = 0.005) -> TrimResult:
+    """The plant trim at which the controller, commanded r_cmd in mode 1, asks for the
+    brake that holds the trim: the root of delta_a_ctrl(trim(delta_a)) - delta_a along the
+    turn branch through the straight glide (followed quasi-statically in delta_a, as a
+    slowly applied brake). Raises ModelInputError if the branch folds first."""
+    from ..models.dynamics import DELTA_A_MAX
+    from ..models.trim import solve_trim
+    P = model_params(vehicle)
+    sign = 1.0 if r_cmd >= 0 else -1.0
+
+    def mismatch(tr):
+        return ctrl.command(tr.state().tolist(), delta_s, (0.0, 0.0, 0.0), rho, mode=1,
+                            r_cmd=r_cmd).delta_a - tr.delta_a
+
+    prev_tr = trim(0.0, delta_s, vehicle=vehicle, rho=rho)
+    f_prev = mismatch(prev_tr)
+    z_prev2 = None
+    da = 0.0
+    while abs(da) < DELTA_A_MAX - 1e-12:
+        da = sign * min(abs(da) + step, DELTA_A_MAX)
+        guess = prev_tr.z if z_prev2 is None else 2 * prev_tr.z - z_prev2
+        try:
+            tr = solve_trim(da, delta_s, P, rho, guess)
+        except ModelInputError:
+            break
+        if abs(tr.alpha_p - prev_tr.alpha_p) > math.radians(3.0):
+            break                                   # jumped to another branch: a fold
+        f = mismatch(tr)
+        if (f > 0) != (f_prev > 0):
+            a_tr, fa, b_tr, fb = prev_tr, f_prev, tr, f
+            for _ in range(30):                     # regula falsi on delta_a, trims re-solved
+                d = b_tr.delta_a - fb * (b_tr.delta_a - a_tr.delta_a) / (fb - fa)
+                m = solve_trim(d, delta_s, P, rho, a_tr.z + (d - a_tr.delta_a) / (b_tr.delta_a - a_tr.delta_a)
+                               * (b_tr.z - a_tr.z))
+                fm = mismatch(m)
+                if abs(fm) < 1e-12:
+                    return m
+                if (fm > 0) == (fa > 0):
+                    a_tr, fa = m, fm
+                else:
+                    b_tr, fb = m, fm
+            return m
+        z_prev2, prev_tr, f_prev = prev_tr.z, tr, f
+    raise ModelInputError(
+        f"no closed-loop steady turn at r_cmd = {math.degrees(r_cmd):.3f} deg/s on the turn branch through the "
+        f"glide: the controller asks for more brake than the trim needs up to the branch's end at delta_a = "
+        f"{prev_tr.delta_a:.3f} (r_p {math.degrees(prev_tr.r_p):.2f} deg/s); the loop leaves the branch")
+
+
+# ----- linear-system utilities ---------------------------------------------------------------
+
+def _krylov_basis(A, B, tol):
+    """Orthonormal basis of the reachable subspace of (A, B) (block Arnoldi, staircase)."""
+    n = A.shape[0]
+    Q = np.zeros((n, 0))
+    V = np.array(B, dtype=float)
+    ref = max(np.linalg.norm(B), 1e-300)
+    for _ in range(n):
+        for _ in range(2):
+            V = V - Q @ (Q.T @ V)
+        if V.size == 0:
+            break
+        U, s, _ = np.linalg.svd(V, full_matrices=False)
+        r = int(np.sum(s > tol * ref))
+        if r == 0:
+            break
+        Qn = U[:, :r]
+        Q = np.hstack([Q, Qn])
+        if Q.shape[1] >= n:
+            break
+        V = A @ Qn
+        ref = max(np.linalg.norm(A, 2), 1e-300)
+    return Q
+
+
+def minimal(sys, tol: float = 1e-7):
+    """The controllable and observable part of a state-space system (same dt).
+
+    For a discrete system the subspaces are those of (A - I)/dt (the same Krylov spaces
+    as A's), so that the tolerance means the same at any sampling step.
+    """
+    import control
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    dt = sys.isdtime(strict=True)
+    F = (A - np.eye(n)) / float(sys.dt) if dt else A
+    Q = _krylov_basis(F, B, tol)
+    F1, B1, C1 = Q.T @ F @ Q, Q.T @ B, C @ Q
+    P = _krylov_basis(F1.T, C1.T, tol)
+    T = Q @ P
+    return _drop_negligible_modes(control.ss(T.T @ A @ T, P.T @ B1, C1 @ P, D, dt=sys.dt))
+
+
+def _drop_negligible_modes(sys, rel: float = 1e-9):
+    """Remove the modes of a SISO system whose residue c_i b_i is below rel times the
+    largest (a sampled loop keeps the payload-spin mode at z = 1 with a residue of order
+    1e-13: not a dynamics of the loop, but it would make the DC gain singular)."""
+    import control
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    if n == 0 or B.shape[1] != 1 or C.shape[0] != 1:
+        return sys
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) > 1e10:
+        return sys
+    W = np.linalg.inv(V)
+    res = np.abs((C @ V).ravel() * (W @ B).ravel())
+    drop = res < rel * np.max(res)
+    if not np.any(drop):
+        return sys
+    keep = ~drop
+
+    def real_basis(M):
+        cols = np.hstack([M.real, M.imag])
+        q, r, piv = __import__("scipy.linalg", fromlist=["qr"]).qr(cols, pivoting=True, mode="economic")
+        k = int(np.sum(keep))
+        return q[:, :k]
+
+    R = real_basis(V[:, keep])
+    L = real_basis(W[keep, :].conj().T)
+    M = np.linalg.inv(L.T @ R)
+    return control.ss(M @ L.T @ A @ R, M @ L.T @ B, C @ R, D, dt=sys.dt)
+
+
+def modal_weights(sys) -> list:
+    """[(pole, weight)] of a minimal SISO system: each mode's share of the DC gain
+    (|c_i b_i / p_i| for continuous, |c_i b_i / (1 - z_i)| for discrete), normalised."""
+    A, B, C = (np.asarray(m) for m in (sys.A, sys.B, sys.C))
+    if A.shape[0] == 0:
+        return []
+    lam, V = np.linalg.eig(A)
+    W = np.linalg.inv(V)
+    r = (C @ V).ravel() * (W @ B).ravel()
+    den = (1.0 - lam) if sys.isdtime(strict=True) else -lam
+    w = np.abs(r / np.where(np.abs(den) > 1e-300, den, 1e-300))
+    w = w / max(np.sum(w), 1e-300)
+    return sorted(zip(lam, w), key=lambda p: -p[1])
+
+
+def dt_bandwidth(sys, dbdrop: float = -3.0) -> float:
+    """First frequency [rad/s] where |G(e^{j w h})| falls dbdrop below the DC gain G(1)
+    (inf if not below the Nyquist frequency, nan if the DC gain is infinite)."""
+    from scipy.optimize import brentq
+    h = float(sys.dt)
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+
+    def G(w):
+        return freq_response(sys, [w])[0]
+
+    try:
+        dc = abs((C @ np.linalg.solve(np.eye(n) - A, B) + D)[0, 0]) if n else abs(D[0, 0])
+    except np.linalg.LinAlgError:
+        return math.nan
+    target = dc * 10.0 ** (dbdrop / 20.0)
+    w_nyq = math.pi / h
+    grid = np.geomspace(1e-3, w_nyq, 2000)
+    mags = np.abs(freq_response(sys, grid))
+    below = np.nonzero(mags < target)[0]
+    if below.size == 0:
+        return math.inf
+    j = below[0]
+    if j == 0:
+        return float(grid[0])
+    return float(brentq(lambda w: abs(G(w)) - target, grid[j - 1], grid[j], xtol=1e-12))
+
+
+def bandwidth(sys) -> float:
+    import control
+    if sys.isdtime(strict=True):
+        return dt_bandwidth(sys)
+    return float(control.bandwidth(sys))
+
+
+def dcgain(sys) -> float:
+    return float(np.real(np.asarray(sys.dcgain())).ravel()[0])
+
+
+def is_stable(sys) -> bool:
+    p = np.linalg.eigvals(np.asarray(sys.A)) if np.asarray(sys.A).size else np.array([])
+    return bool(np.all(np.abs(p) < 1.0)) if sys.isdtime(strict=True) else bool(np.all(p.real < 0.0))
+
+
+def freq_response(sys, w) -> np.ndarray:
+    """G(j w) (continuous) or G(exp(j w dt)) (discrete) of a SISO state-space system."""
+    A, B, C, D = (np.asarray(m, dtype=float) for m in (sys.A, sys.B, sys.C, sys.D))
+    n = A.shape[0]
+    w = np.atleast_1d(np.asarray(w, dtype=float))
+    if n == 0:
+        return np.full(len(w), D[0, 0], dtype=complex)
+    s = np.exp(1j * w * float(sys.dt)) if sys.isdtime(strict=True) else 1j * w
+    M = s[:, None, None] * np.eye(n)[None] - A[None]
+    X = np.linalg.solve(M, np.broadcast_to(B[:, :1].astype(complex), (len(w), n, 1)))
+    return (np.einsum("j,kj->k", C[0], X[:, :, 0]) + D[0, 0])
+
+
+def dt_margins(L) -> dict:
+    """Gain crossover [rad/s] and phase margin [deg] of a discrete open loop, from its
+    frequency response on the unit circle (the first crossing of |L| = 1 from above below
+    the Nyquist frequency). python-control's stability_margins is unreliable here: with
+    the poles clustered at z = 1 for small steps its crossover comes out wrong."""
+    from scipy.optimize import brentq
+    w = np.geomspace(1e-3, math.pi / float(L.dt), 3000)
+    mag = np.abs(freq_response(L, w))
+    idx = np.nonzero((mag[:-1] >= 1.0) & (mag[1:] < 1.0))[0]
+    if idx.size == 0:
+        return {"crossover": math.nan, "phase_margin_deg": math.nan, "gain_margin": math.nan,
+                "phase_crossover": math.nan}
+    j = int(idx[0])
+    wc = brentq(lambda x: abs(freq_response(L, [x])[0]) - 1.0, w[j], w[j + 1], xtol=1e-13)
+    pm = 180.0 + math.degrees(float(np.angle(freq_response(L, [wc])[0])))
+    return {"crossover": float(wc), "phase_margin_deg": pm, "gain_margin": math.nan, "phase_crossover": math.nan}
+
+
+def margins(L) -> dict:
+    """Gain crossover [rad/s], phase margin [deg], gain margin of an open loop
+    (`control.stability_margins` for continuous systems, `dt_margins` for discrete ones)."""
+    import warnings
+
+    import control
+    if L.isdtime(strict=True):
+        return dt_margins(L)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gm, pm, sm, wpc, wgc, wms = control.stability_margins(L)
+    return {"crossover": float(wgc), "phase_margin_deg": float(pm), "gain_margin": float(gm),
+            "phase_crossover": float(wpc)}
+
+
+def _siso(sys, out: str, inp: int = 0):
+    import control
+    i = sys.output_labels.index(out)
+    return control.ss(sys.A, sys.B[:, [inp]], sys.C[[i], :], sys.D[[i], :][:, [inp]], dt=sys.dt)
+
+
+def _c(z) -> list:
+    return [float(np.real(z)), float(np.imag(z))]
+
+
+# ----- design references (the ideal cascade) -------------------------------------------------
+
+def ideal_loops(omega_r: float, omega_psi: float) -> dict:
+    """The ideal cascade (exact inversion): inner omega_r/(s+omega_r), outer open loop
+    omega_r omega_psi/(s (s+omega_r)), closed loop omega_r omega_psi/(s^2+omega_r s+omega_r omega_psi)."""
+    import control
+    inner = control.tf([omega_r], [1.0, omega_r])
+    L = control.tf([omega_r * omega_psi], [1.0, omega_r, 0.0])
+    T = control.tf([omega_r * omega_psi], [1.0, omega_r, omega_r * omega_psi])
+    m = margins(L)
+    return {"inner": inner, "L": L, "T": T, "inner_bandwidth": float(control.bandwidth(inner)),
+            "crossover": m["crossover"], "phase_margin_deg": m["phase_margin_deg"],
+            "closed_bandwidth": float(control.bandwidth(T)),
+            "closed_poles": sorted(np.roots([1.0, omega_r, omega_r * omega_psi]), key=lambda z: z.imag)}
+
+
+# ----- the analysis ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LinearConfig:
+    """What to analyse: the vehicle, the controller gains, its onboard model and the
+    conditions (still air at density rho, symmetric brake delta_s)."""
+
+    vehicle: Vehicle | None = None
+    ndi: NDIConfig = field(default_factory=NDIConfig)
+    mismatch: float | None = None        # onboard Cn_da, Cl_da scaled by this factor
+    rho: float = 1.225
+    delta_s: float = 0.0
+    turn_delta_a: float = 0.05           # the steady turn of the inner-loop turn check
+    h_list: tuple = DEFAULT_H
+    tolerance: float = TOLERANCE
+    robustness_factors: tuple = (0.8, 1.2)
+
+    def plant_vehicle(self) -> Vehicle:
+        return self.vehicle if self.vehicle is not None else default_vehicle()
+
+    def onboard_vehicle(self, factor: float | None = None) -> Vehicle:
+        f = self.mismatch if factor is None else factor
+        v = self.plant_vehicle()
+        return v if f is None or f == 1.0 else v.scaled(Cn_da=f, Cl_da=f)
+
+
+@dataclass
+class LoopModels:
+    """Linearised loops at one operating point."""
+
+    x_op: np.ndarray
+    u_op: np.ndarray
+    delta_a: float
+    closed: object            # linearised closed loop (all states; outputs states + delta_a)
+    plant: object             # linearised plant (input delta_a)
+    gain: np.ndarray          # controller: delta_a = gain @ [x; command] (deviations)
+
+
+def _linearise(plant_nl, ctrl_nl, loop_nl, x_op, u_op) -> LoopModels:
+    closed = linearize_central(loop_nl, x_op, u_op)
+    da = float(ctrl_nl._out(0.0, [], np.concatenate([x_op, u_op]))[0])
+    plant = linearize_central(plant_nl, x_op, [da])
+    K = linearize_central(ctrl_nl, [], np.concatenate([x_op, u_op]))
+    return LoopModels(x_op, u_op, da, closed, plant, np.asarray(K.D)[0])
+
+
+class Analysis:
+    """Builds the loops for one vehicle / controller / onboard model and analyses them."""
+
+    def __init__(self, config: LinearConfig | None = None, factor: float | None = None):
+        self.config = cfg = config if config is not None else LinearConfig()
+        self.vehicle = cfg.plant_vehicle()
+        self.factor = cfg.mismatch if factor is None else factor
+        self.ctrl = NDIController(cfg.ndi, cfg.onboard_vehicle(self.factor))
+        self.ideal = ideal_loops(cfg.ndi.omega_r, cfg.ndi.omega_psi)
+        self.plant_nl = plant_system(self.vehicle, cfg.delta_s, cfg.rho)
+        self.ctrl_nl = {m: controller_system(self.ctrl, m, cfg.delta_s, cfg.rho, name="controller")
+                        for m in COMMANDS}
+        self.loop_nl = {m: closed_loop(self.plant_nl, self.ctrl_nl[m], name=f"loop_{m}") for m in COMMANDS}
+        self.glide = trim(0.0, cfg.delta_s, vehicle=self.vehicle, rho=cfg.rho)
+        self.drop = redundant_reduced_equation(self.glide, self.vehicle)
+        xg = ned_to_hf(self.glide.state())
+        # straight glide: r_cmd = 0, psi_cmd = 0 (heading 0), e_psi = 0
+        self.ops = {}
+        for m in COMMANDS:
+            x, u = operating_point(self.loop_nl[m], xg, 0.0, self.drop)
+            self.ops[m] = _linearise(self.plant_nl, self.ctrl_nl[m], self.loop_nl[m], x, u)
+        # steady turn: r_cmd = the yaw rate of the plant's trimmed turn at turn_delta_a; the
+        # closed loop's own equilibrium (the same trim when the onboard model is exact)
+        self.turn = trim(cfg.turn_delta_a, cfg.delta_s, vehicle=self.vehicle, rho=cfg.rho)
+        self.turn_error = None
+        try:
+            guess = turn_guess(self.ctrl, self.vehicle, self.turn.r_p, cfg.delta_s, cfg.rho)
+            x, u = operating_point(self.loop_nl["yaw_rate"], ned_to_hf(guess.state()), self.turn.r_p, self.drop)
+            self.ops["turn"] = _linearise(self.plant_nl, self.ctrl_nl["yaw_rate"], self.loop_nl["yaw_rate"], x, u)
+        except ModelInputError as exc:
+            self.turn_error = str(exc)
+
+    # -- continuous loops
+    def inner_tf(self, which: str = "yaw_rate"):
+        return minimal(_siso(self.ops[which].closed, "r_p"))
+
+    def outer_open_tf(self):
+        return minimal(_siso(self.ops["heading_error"].closed, "psi_p"))
+
+    def outer_closed_tf(self):
+        return minimal(_siso(self.ops["heading"].closed, "psi_p"))
+
+    def inner_report(self, which: str = "yaw_rate") -> dict:
+        if which == "turn" and self.turn_error:
+            return {"design": self.ideal["inner_bandwidth"], "omega_r": self.config.ndi.omega_r,
+                    "bandwidth": math.nan, "relative_error": math.nan, "dc_gain": math.nan, "poles": [],
+                    "dominant_pole": [math.nan, 0.0], "time_constant": math.nan, "order": 0, "stable": False,
+                    "ok": False, "error": self.turn_error, "r_cmd": float(self.turn.r_p)}
+        G = self.inner_tf(which)
+        bw = bandwidth(G)
+        design = self.ideal["inner_bandwidth"]
+        w = modal_weights(G)
+        dom = w[0][0] if w else complex("nan")
+        op = self.ops[which]
+        err = bw / design - 1.0
+        out = {"design": design, "omega_r": self.config.ndi.omega_r,
+               "design_definition": "control.bandwidth (-3 dB) of the ideal omega_r/(s+omega_r)",
+               "bandwidth": bw, "relative_error": err, "dc_gain": dcgain(G),
+               "poles": [_c(p) for p, _ in sorted(w, key=lambda q: -q[0].real)],
+               "pole_weights": [float(x) for _, x in sorted(w, key=lambda q: -q[0].real)],
+               "dominant_pole": _c(dom), "time_constant": float(-1.0 / dom.real) if dom.real < 0 else math.inf,
+               "order": int(G.nstates), "stable": is_stable(G),
+               "ok": bool(is_stable(G) and abs(err) <= self.config.tolerance),
+               "delta_a": op.delta_a}
+        if which == "turn":
+            x = op.x_op
+            out["r_cmd"] = float(op.u_op[0])
+            out["r_p"] = float(x[HF["r_p"]])
+            out["alpha_p_deg"] = math.degrees(self.turn.alpha_p)
+        return out
+
+    def outer_report(self) -> dict:
+        L = self.outer_open_tf()
+        T = self.outer_closed_tf()
+        m = margins(L)
+        design = self.ideal["crossover"]
+        err = m["crossover"] / design - 1.0
+        w = modal_weights(T)
+        poles = sorted((p for p, _ in w), key=lambda z: (-z.real, z.imag))
+        ok = bool(is_stable(T) and abs(err) <= self.config.tolerance)
+        return {"design": design, "omega_psi": self.config.ndi.omega_psi,
+                "design_definition": "gain crossover of the ideal cascade omega_r omega_psi/(s (s+omega_r))",
+                "bandwidth": m["crossover"], "crossover": m["crossover"], "relative_error": err,
+                "crossover_over_omega_psi": m["crossover"] / self.config.ndi.omega_psi,
+                "phase_margin_deg": m["phase_margin_deg"], "gain_margin": m["gain_margin"],
+                "design_phase_margin_deg": self.ideal["phase_margin_deg"],
+                "poles": [_c(p) for p in poles],
+                "design_poles": [_c(p) for p in self.ideal["closed_poles"]],
+                "closed_loop_bandwidth": bandwidth(T), "design_closed_loop_bandwidth": self.ideal["closed_bandwidth"],
+                "closed_loop_dc_gain": dcgain(T), "order": int(T.nstates), "stable": is_stable(T), "ok": ok}
+
+    def zero_dynamics(self, which: str = "yaw_rate") -> dict:
+        """All closed-loop modes, split into the loop's own pole(s), the structural neutral
+        modes and the rest (the zero dynamics of r_p under NDI)."""
+        if which == "turn" and self.turn_error:
+            return {"modes": [], "stable": False, "max_real": math.nan, "loop_poles": [],
+                    "structural": {"count": 0, "states": [], "eigenvalues": []}, "error": self.turn_error}
+        A = np.asarray(self.ops[which].closed.A)
+        lam = np.linalg.eigvals(A)
+        neutral = np.abs(lam) < STRUCTURAL_TOL
+        rest = list(lam[~neutral])
+        loop_poles = [p for p, _ in modal_weights(self.inner_tf(which))]
+        own = []
+        for p in loop_poles:
+            if rest:
+                j = int(np.argmin([abs(q - p) for q in rest]))
+                own.append(rest.pop(j))
+        # names of the neutral modes: the state directions spanning the null space
+        names = _neutral_names(A)
+        rest = sorted(rest, key=lambda z: (-z.real, abs(z.imag)))
+        return {"modes": [_c(z) for z in rest], "stable": bool(all(z.real < 0 for z in rest)),
+                "max_real": float(max(z.real for z in rest)) if rest else -math.inf,
+                "loop_poles": [_c(z) for z in own],
+                "structural": {"count": int(np.sum(neutral)), "states": names,
+                               "eigenvalues": [_c(z) for z in lam[neutral]]}}
+
+    # -- sampled data
+    def sampled(self, h: float, coupling: str = "gauss-seidel") -> dict:
+        """Bandwidth of r_cmd -> r_p and crossover of e_psi -> psi_p with the controller
+        sampled at h (ZOH; Jacobi: one step of delay)."""
+        Gi = minimal(self.sampled_loop("yaw_rate", h, coupling, "r_p"))
+        L = minimal(self.sampled_loop("heading_error", h, coupling, "psi_p"))
+        stable_i = is_stable(Gi)
+        bw = bandwidth(Gi) if stable_i else math.nan
+        dc = dcgain(Gi) if stable_i else math.nan
+        m = margins(L)
+        T = minimal(self.sampled_closed_outer(h, coupling))
+        stable_o = is_stable(T)
+        ok = bool(stable_i and stable_o
+                  and abs(bw / self.ideal["inner_bandwidth"] - 1.0) <= self.config.tolerance
+                  and abs(m["crossover"] / self.ideal["crossover"] - 1.0) <= self.config.tolerance)
+        return {"h": h, "coupling": coupling, "inner_bandwidth": bw, "inner_dc_gain": dc,
+                "outer_crossover": m["crossover"],
+                "outer_phase_margin_deg": m["phase_margin_deg"], "inner_stable": stable_i,
+                "outer_stable": stable_o, "ok": ok}
+
+    def sampled_loop(self, mode: str, h: float, coupling: str, output: str):
+        """The discretised loop: command -> output, as a discrete state-space system."""
+        import control
+        op = self.ops[mode]
+        A, B = np.asarray(op.plant.A), np.asarray(op.plant.B)
+        N = A.shape[0]
+        Kx, Kc = op.gain[:N][None, :], op.gain[N:][:, None]
+        keep = _structural_keep(A, B, Kx, HF[output])
+        A, B, Kx = A[np.ix_(keep, keep)], B[keep], Kx[:, keep]
+        n = len(keep)
+        d = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, 1))), h, method="zoh")
+        Ad, Bd = np.asarray(d.A), np.asarray(d.B)
+        c = np.zeros((1, n))
+        c[0, keep.index(HF[output])] = 1.0
+        if coupling == "gauss-seidel":
+            return control.ss(Ad + Bd @ Kx, Bd @ Kc, c, np.zeros((1, 1)), dt=h)
+        if coupling == "jacobi":
+            Aj = np.block([[Ad, Bd], [Kx, np.zeros((1, 1))]])
+            Bj = np.vstack([np.zeros((n, 1)), Kc])
+            return control.ss(Aj, Bj, np.hstack([c, np.zeros((1, 1))]), np.zeros((1, 1)), dt=h)
+        raise ModelInputError(f"coupling = {coupling!r}; expected 'gauss-seidel' or 'jacobi'")
+
+    def sampled_closed_outer(self, h: float, coupling: str):
+        """psi_cmd -> psi_p with the heading loop closed, sampled."""
+        return self.sampled_loop("heading", h, coupling, "psi_p")
+
+    def largest_h(self, coupling: str, h_max: float = 0.5) -> dict:
+        """Largest communication step for which the sampled inner bandwidth and outer
+        crossover both stay within the tolerance of design (scan, then bisection)."""
+        grid = np.geomspace(1e-3, h_max, 16)
+        last_ok = None
+        for h in grid:
+            if self.sampled(float(h), coupling)["ok"]:
+                last_ok = float(h)
+            else:
+                break
+        else:
+            return {"h": float(h_max), "limited_by": f"no failure up to {h_max} s"}
+        if last_ok is None:
+            return {"h": 0.0, "limited_by": "fails at 1 ms already"}
+        lo, hi = last_ok, float(h)
+        while hi - lo > 1e-4 * hi:
+            mid = 0.5 * (lo + hi)
+            if self.sampled(mid, coupling)["ok"]:
+                lo = mid
+            else:
+                hi = mid
+        r = self.sampled(hi, coupling)
+        why = []
+        if not (r["inner_stable"] and r["outer_stable"]):
+            why.append("stability")
+        if not abs(r["inner_bandwidth"] / self.ideal["inner_bandwidth"] - 1.0) <= self.config.tolerance:
+            why.append("inner bandwidth")
+        if not abs(r["outer_crossover"] / self.ideal["crossover"] - 1.0) <= self.config.tolerance:
+            why.append("outer crossover")
+        return {"h": lo, "limited_by": " and ".join(why) or "?", "at_limit": self.sampled(lo, coupling)}
+
+    # -- the whole report
+    def report(self, sampled: bool = True) -> dict:
+        inner = self.inner_report("yaw_rate")
+        turn = self.inner_report("turn")
+        outer = self.outer_report()
+        zd = self.zero_dynamics("yaw_rate")
+        zd_turn = self.zero_dynamics("turn")
+        g = self.glide
+        doc = {
+            "vehicle": self.vehicle.name, "omega_r": self.config.ndi.omega_r,
+            "omega_psi": self.config.ndi.omega_psi, "tolerance": self.config.tolerance,
+            "mismatch": self.factor,
+            "operating_points": {
+                "glide": {"alpha_p_deg": math.degrees(g.alpha_p), "gamma_deg": math.degrees(g.gamma),
+                          "airspeed": g.airspeed, "delta_a": self.ops["yaw_rate"].delta_a},
+                "turn": ({"delta_a_trim": self.turn.delta_a, "r_cmd_deg_s": math.degrees(self.turn.r_p),
+                          "delta_a": self.ops["turn"].delta_a,
+                          "r_p_deg_s": math.degrees(float(self.ops["turn"].x_op[HF["r_p"]])),
+                          "alpha_p_deg": math.degrees(self.turn.alpha_p)} if not self.turn_error else
+                         {"delta_a_trim": self.turn.delta_a, "r_cmd_deg_s": math.degrees(self.turn.r_p),
+                          "error": self.turn_error})},
+            "inner": inner, "inner_turn": turn, "outer": outer,
+            "zero_dynamics": zd, "zero_dynamics_turn": zd_turn,
+        }
+        if sampled:
+            rows = []
+            for h in self.config.h_list:
+                gs = self.sampled(float(h), "gauss-seidel")
+                jc = self.sampled(float(h), "jacobi")
+                keys = ("inner_bandwidth", "inner_dc_gain", "outer_crossover", "outer_phase_margin_deg", "ok")
+                rows.append({"h": gs["h"], "coupling": "gauss-seidel", **{k: gs[k] for k in keys},
+                             "jacobi": {k: jc[k] for k in keys}})
+            doc["sampled"] = rows
+            doc["sampled_largest_h"] = {c: self.largest_h(c) for c in ("gauss-seidel", "jacobi")}
+        doc["checks"] = {"inner": inner["ok"], "inner_turn": turn["ok"], "outer": outer["ok"],
+                         "zero_dynamics": zd["stable"] and zd_turn["stable"]}
+        doc["ok"] = all(doc["checks"].values())
+        return doc
+
+
+def _structural_keep(A, B, K, out: int, rel: float = 1e-10) -> list:
+    """Indices of the plant states that matter for a loop: states nothing depends on (zero
+    column in A and in the controller gain K: the position of C, and the heading when only
+    the yaw rate is fed back) and states nothing drives (zero row in A and B: the payload's
+    spin rate r_b about its link) are dropped, repeatedly, except the output. Their
+    eigenvalues are exactly zero and would sit at z = 1 after sampling."""
+    keep = list(range(A.shape[0]))
+    tol = rel * max(1.0, float(np.max(np.abs(A))))
+    changed = True
+    while changed:
+        changed = False
+        for i in list(keep):
+            if i == out:
+                continue
+            others = [j for j in keep if j != i]
+            col = np.max(np.abs(A[others, i])) if others else 0.0
+            row = max(np.max(np.abs(A[i, others])) if others else 0.0, float(np.max(np.abs(B[i]))))
+            if (col <= tol and abs(K[0, i]) <= tol) or row <= tol:
+                keep.remove(i)
+                changed = True
+    return keep
+
+
+def _neutral_names(A, tol=STRUCTURAL_TOL) -> list:
+    """The states spanning the generalised null space of A (null(A^2): the payload spin is
+    a Jordan pair), k = the number of eigenvalues below tol, named by a column-pivoted QR
+    of its basis."""
+    from scipy.linalg import qr
+    n = A.shape[0]
+    k = int(np.sum(np.abs(np.linalg.eigvals(A)) < tol))
+    if k == 0:
+        return []
+    _, _, Vt = np.linalg.svd(A @ A)
+    basis = Vt[n - k:].T
+    _, _, piv = qr(basis.T, pivoting=True)
+    return [HF_STATES[i] for i in sorted(piv[:k])]
+
+
+def analyse(config: LinearConfig | None = None, robustness: bool = True) -> dict:
+    """The full report: the configured loop, plus (when no mismatch is configured) the
+    robustness runs with the onboard Cn_da and Cl_da scaled by each factor."""
+    cfg = config if config is not None else LinearConfig()
+    a = Analysis(cfg)
+    doc = a.report()
+    if robustness and cfg.mismatch is None:
+        rob = []
+        for f in cfg.robustness_factors:
+            b = Analysis(cfg, factor=f)
+            r = b.report(sampled=False)
+            # the sampled loop cannot meet a tolerance the continuous one already misses
+            lh = ({c: b.largest_h(c)["h"] for c in ("gauss-seidel", "jacobi")}
+                  if r["inner"]["ok"] and r["outer"]["ok"] else {"gauss-seidel": None, "jacobi": None})
+            rob.append({"factor": f, "inner": r["inner"], "inner_turn": r["inner_turn"], "outer": r["outer"],
+                        "zero_dynamics_stable": r["checks"]["zero_dynamics"], "sampled_largest_h": lh,
+                        "ok": r["ok"]})
+        doc["robustness"] = rob
+    doc["_analysis"] = a
+    return doc
+
+
+# ----- step responses (for comparison with simulations) ------------------------------------
+
+def predicted_step(analysis: Analysis, loop: str, t, h: float | None = None, coupling: str = "gauss-seidel"):
+    """Linear response of r_p (loop 'inner') or psi_p (loop 'outer') to a unit step of the
+    command at t = 0, at times t (continuous, or the sampled loop at step h)."""
+    import control
+    if h is None:
+        G = analysis.inner_tf() if loop == "inner" else analysis.outer_closed_tf()
+        _, y = control.step_response(G, T=np.asarray(t))
+        return np.asarray(y).ravel()
+    mode, out = ("yaw_rate", "r_p") if loop == "inner" else ("heading", "psi_p")
+    G = analysis.sampled_loop(mode, h, coupling, out)
+    n = int(round(float(np.max(t)) / h)) + 1
+    _, y = control.step_response(G, T=np.arange(n) * h)
+    return np.asarray(y).ravel()
+
+
+def time_to_fraction(t, y, fraction: float = 1.0 - math.exp(-1.0), final: float | None = None) -> float:
+    """First time y reaches `fraction` of its final value (linear interpolation between
+    samples): for a first-order lag with fraction 1 - 1/e, its time constant."""
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    yf = y[-1] if final is None else final
+    target = fraction * yf
+    s = np.sign(yf) if yf != 0 else 1.0
+    idx = np.nonzero(s * y >= s * target)[0]
+    if idx.size == 0:
+        return math.inf
+    j = int(idx[0])
+    if j == 0:
+        return float(t[0])
+    return float(t[j - 1] + (target - y[j - 1]) * (t[j] - t[j - 1]) / (y[j] - y[j - 1]))
+
+
+# ----- report text and plots -----------------------------------------------------------------
+
+def _fmt_poles(poles, n=6) -> str:
+    s = ", ".join(f"{re:.3f}{im:+.3f}j" if abs(im) > 1e-9 else f"{re:.3f}" for re, im in poles[:n])
+    return s + (f", ... ({len(poles)} in all)" if len(poles) > n else "")
+
+
+def report_text(doc: dict) -> str:
+    tol = 100 * doc["tolerance"]
+    i, t, o, z = doc["inner"], doc["inner_turn"], doc["outer"], doc["zero_dynamics"]
+    op = doc["operating_points"]
+    yes = lambda ok: "PASS" if ok else "FAIL"   # noqa: E731
+    mm = (f"onboard model mismatched: Cn_da and Cl_da x {doc['mismatch']:g}" if doc["mismatch"] not in (None, 1.0)
+          else "onboard model = plant")
+    L = [f"Linear analysis of the NDI loop, {doc['vehicle']}, omega_r = {doc['omega_r']:g}, "
+         f"omega_psi = {doc['omega_psi']:g} rad/s ({mm})",
+         f"  operating points: straight glide alpha_p {op['glide']['alpha_p_deg']:.2f} deg, "
+         f"{op['glide']['airspeed']:.2f} m/s; steady turn r_cmd {op['turn']['r_cmd_deg_s']:.3f} deg/s "
+         + (f"(delta_a {op['turn']['delta_a']:.4f}, r_p {op['turn']['r_p_deg_s']:.3f} deg/s)"
+            if "error" not in op["turn"] else "(none: see below)"),
+         "",
+         f"  inner loop r_cmd -> r_p (glide)   [{yes(i['ok'])}]" + ("" if i["stable"] else "  UNSTABLE"),
+         f"    -3 dB bandwidth {i['bandwidth']:.3f} rad/s vs design {i['design']:.3f} "
+         f"(ideal omega_r/(s+omega_r)): {100 * i['relative_error']:+.1f} % (tolerance {tol:g} %)",
+         f"    DC gain {i['dc_gain']:.4f}; dominant pole {i['dominant_pole'][0]:.3f} (time constant "
+         f"{i['time_constant']:.4f} s); minimal order {i['order']}; poles {_fmt_poles(i['poles'])}",
+         f"  inner loop in the steady turn     [{yes(t['ok'])}]",
+         (f"    bandwidth {t['bandwidth']:.3f} rad/s ({100 * t['relative_error']:+.1f} %), DC gain {t['dc_gain']:.4f}, "
+          f"dominant pole {t['dominant_pole'][0]:.3f}, order {t['order']}" if not t.get("error")
+          else f"    {t['error']}"),
+         f"  outer loop, broken at the heading error (inner closed)   [{yes(o['ok'])}]",
+         f"    gain crossover {o['crossover']:.3f} rad/s vs design {o['design']:.3f} (ideal cascade; "
+         f"omega_psi = {o['omega_psi']:g}): {100 * o['relative_error']:+.1f} %",
+         f"    phase margin {o['phase_margin_deg']:.1f} deg (ideal {o['design_phase_margin_deg']:.1f}); "
+         f"crossover / omega_psi = {o['crossover_over_omega_psi']:.3f}",
+         f"    closed loop psi_cmd -> psi_p: poles {_fmt_poles(o['poles'])} (ideal "
+         f"{_fmt_poles(o['design_poles'])}), -3 dB bandwidth {o['closed_loop_bandwidth']:.3f} rad/s "
+         f"(ideal {o['design_closed_loop_bandwidth']:.3f}), DC gain {o['closed_loop_dc_gain']:.4f}",
+         f"  zero dynamics under NDI (glide)   [{yes(z['stable'])}]: {len(z['modes'])} modes, "
+         f"max real part {z['max_real']:.4f} 1/s",
+         f"    {_fmt_poles(z['modes'], 20)}",
+         f"    structural neutral modes: {z['structural']['count']} zero eigenvalues "
+         f"({', '.join(z['structural']['states'])}: position of C, heading, payload spin about its link)",
+         (f"    in the steady turn: max real part {doc['zero_dynamics_turn']['max_real']:.4f} 1/s "
+          f"[{yes(doc['zero_dynamics_turn']['stable'])}]" if not doc["zero_dynamics_turn"].get("error")
+          else "    in the steady turn: no operating point")]
+    if "sampled" in doc:
+        L += ["", "  sampled-data loop (controller at the communication step h, zero-order hold)",
+              "       h [s] | Gauss-Seidel: inner bw  crossover   PM   ok | Jacobi: inner bw  crossover   PM   ok"]
+        for r in doc["sampled"]:
+            j = r["jacobi"]
+            L.append(f"    {r['h']:8.4f} | {r['inner_bandwidth']:16.3f} {r['outer_crossover']:10.3f} "
+                     f"{r['outer_phase_margin_deg']:5.1f}  {'y' if r['ok'] else 'n'}  | {j['inner_bandwidth']:10.3f} "
+                     f"{j['outer_crossover']:10.3f} {j['outer_phase_margin_deg']:5.1f}  {'y' if j['ok'] else 'n'}")
+        for c, v in doc["sampled_largest_h"].items():
+            L.append(f"    largest h within {tol:g} % of design, {c}: {v['h']:.4f} s (limited by {v['limited_by']})")
+    for r in doc.get("robustness", []):
+        ri, ro, rt = r["inner"], r["outer"], r["inner_turn"]
+        unst = [p for p in ri["poles"] if p[0] >= 0]
+        lh = r["sampled_largest_h"]
+        L += [f"  robustness, onboard Cn_da and Cl_da x {r['factor']:g}   [{yes(r['ok'])}]",
+              f"    inner (glide): {'UNSTABLE, poles ' + _fmt_poles(unst) + ', ' if unst else ''}-3 dB bandwidth "
+              f"{ri['bandwidth']:.3f} rad/s ({100 * ri['relative_error']:+.1f} %), DC gain {ri['dc_gain']:.4f}, "
+              f"poles {_fmt_poles(ri['poles'])}",
+              "    inner (turn): " + (f"DC gain {rt['dc_gain']:.4f}, bandwidth {rt['bandwidth']:.3f} rad/s"
+                                     if not rt.get("error") else rt["error"]),
+              f"    outer: crossover {ro['crossover']:.3f} rad/s ({100 * ro['relative_error']:+.1f} %), phase margin "
+              f"{ro['phase_margin_deg']:.1f} deg, closed-loop poles {_fmt_poles(ro['poles'], 4)}",
+              "    largest h: " + (f"Gauss-Seidel {lh['gauss-seidel']:.4f} s, Jacobi {lh['jacobi']:.4f} s"
+                                  if lh["gauss-seidel"] is not None else "none (the continuous loop already fails)")]
+    L.append("")
+    L.append(f"  checks: " + ", ".join(f"{k} {yes(v)}" for k, v in doc["checks"].items()))
+    return "\n".join(L)
+
+
+def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
+    """Bode plots (inner closed loop, outer open and closed loop) and step responses, each
+    with the ideal cascade dashed and the sampled loop at step h."""
+    import control
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir = Path(out_dir)
+    ideal = analysis.ideal
+    w = np.geomspace(0.05, 100.0, 600)
+
+    def fr(sys, w):
+        if not isinstance(sys, control.StateSpace):
+            sys = control.ss(sys)
+        if sys.isdtime(strict=True):
+            w = w[w < math.pi / sys.dt]
+        g = freq_response(sys, w)
+        return w, np.abs(g), np.unwrap(np.angle(g))
+
+    files = []
+    cases = [("inner_bode.png", "inner loop r_cmd -> r_p", analysis.inner_tf(), ideal["inner"],
+              analysis.sampled_loop("yaw_rate", h, "gauss-seidel", "r_p"),
+              analysis.sampled_loop("yaw_rate", h, "jacobi", "r_p"), None),
+             ("outer_open_bode.png", "outer loop broken at the heading error, e_psi -> psi_p",
+              analysis.outer_open_tf(), ideal["L"],
+              analysis.sampled_loop("heading_error", h, "gauss-seidel", "psi_p"),
+              analysis.sampled_loop("heading_error", h, "jacobi", "psi_p"), doc["outer"]["crossover"]),
+             ("outer_closed_bode.png", "outer loop closed, psi_cmd -> psi_p", analysis.outer_closed_tf(), ideal["T"],
+              analysis.sampled_loop("heading", h, "gauss-seidel", "psi_p"),
+              analysis.sampled_loop("heading", h, "jacobi", "psi_p"), None)]
+    for fname, title, G, Gi, Gs, Gj, wc in cases:
+        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+        for sys, style, lab in ((G, "-", "linearised 9-DOF + NDI"), (Gi, "k--", "ideal cascade"),
+                                (Gs, ":", f"sampled, Gauss-Seidel, h = {h:g} s"),
+                                (Gj, "-.", f"sampled, Jacobi, h = {h:g} s")):
+            ww, mag, ph = fr(sys, w)
+            a1.semilogx(ww, 20 * np.log10(mag), style, label=lab)
+            a2.semilogx(ww, np.degrees(ph), style, label=lab)
+        a1.axhline(-3.0 if wc is None else 0.0, color="grey", lw=0.8)
+        if wc is not None:
+            a1.axvline(wc, color="grey", lw=0.8)
+            a2.axhline(-180.0, color="grey", lw=0.8)
+        a1.set_ylabel("magnitude [dB]")
+        a2.set_ylabel("phase [deg]")
+        a2.set_xlabel("frequency [rad/s]")
+        a1.set_title(title)
+        a1.grid(True, which="both", alpha=0.3)
+        a2.grid(True, which="both", alpha=0.3)
+        a1.legend(fontsize=8)
+        fig.tight_layout()
+        p = out_dir / fname
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(p)
+    # step responses
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
+    T = np.linspace(0.0, 2.0, 801)
+    for ax, loop, Gi, tmax, lab in ((axes[0], "inner", ideal["inner"], 2.0, "r_p / r_cmd"),
+                                    (axes[1], "outer", ideal["T"], 5.0, "psi_p / psi_cmd")):
+        T = np.linspace(0.0, tmax, 1001)
+        ax.plot(T, predicted_step(analysis, loop, T), label="linearised 9-DOF + NDI")
+        _, yi = control.step_response(Gi, T=T)
+        ax.plot(T, np.asarray(yi).ravel(), "k--", label="ideal cascade")
+        for coupling, st in (("gauss-seidel", "o"), ("jacobi", "x")):
+            y = predicted_step(analysis, loop, T, h=h, coupling=coupling)
+            ax.step(np.arange(len(y)) * h, y, where="post", lw=0.8, label=f"sampled, {coupling}, h = {h:g} s")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_title("inner loop step")
+    axes[1].set_title("outer loop step")
+    fig.tight_layout()
+    p = out_dir / "steps.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    files.append(p)
+    return files
+
+
+# ----- command line ------------------------------------------------------------------------
+
+def _positive(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
+    return v
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items() if not k.startswith("_")}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        v = float(o)
+        return v if math.isfinite(v) else None      # JSON has no inf/nan: an infinite margin is null
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
+
+
+def _cmd_linear(args) -> int:
+    from ..models.vehicle import load_vehicle
+    vehicle = load_vehicle(args.vehicle) if args.vehicle else default_vehicle()
+    if args.mismatch is not None and not (0.05 <= args.mismatch <= 20.0):
+        raise ModelInputError(f"--mismatch = {args.mismatch}: expected a factor in [0.05, 20]")
+    cfg = LinearConfig(vehicle=vehicle, ndi=NDIConfig(omega_r=args.omega_r, omega_psi=args.omega_psi),
+                       mismatch=args.mismatch, rho=args.rho, delta_s=args.delta_s,
+                       h_list=tuple(args.h) if args.h else DEFAULT_H)
+    doc = analyse(cfg, robustness=not args.no_robustness)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [] if args.no_plots else plot(doc["_analysis"], doc, out,
+                                          h=args.h[0] if args.h and len(args.h) == 1 else 0.01)
+    clean = _jsonable(doc)
+    (out / "linear.json").write_text(json.dumps(clean, indent=2))
+    if args.json:
+        print(json.dumps(clean, indent=2))
+    else:
+        print(report_text(doc))
+        print(f"results: {out / 'linear.json'}" + "".join(f", {f}" for f in files))
+    return 0 if doc["ok"] else 1
+
+
+def add_linear_subcommand(subparsers) -> None:
+    p = subparsers.add_parser(
+        "linear", help="linear analysis of the NDI loops: bandwidths, margins, zero dynamics, sampling",
+        description="Linearise the 9-DOF plant with the NDI controller (python-control) at the trimmed "
+                    "straight glide and a steady turn; report the inner-loop bandwidth, the outer-loop "
+                    "crossover and phase margin, the closed-loop poles and the zero dynamics, the same "
+                    "figures with the controller sampled at communication steps h (Gauss-Seidel and "
+                    "Jacobi coupling) with the largest h within 10 % of design, and the effect of an "
+                    "onboard-model mismatch. Writes DIR/linear.json and Bode and step plots. Exit "
+                    "status 1 when a check (inner, inner in the turn, outer, zero dynamics) fails.")
+    p.add_argument("--h", type=_positive, nargs="+", default=None, metavar="H",
+                   help="communication steps to tabulate in s (default "
+                        + " ".join(f"{h:g}" for h in DEFAULT_H) + ")")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
+    p.add_argument("--out", default="out-linear", metavar="DIR", help="output folder (default ./out-linear)")
+    p.add_argument("--mismatch", type=_positive, default=None, metavar="FACTOR",
+                   help="analyse with the controller's onboard Cn_da and Cl_da scaled by FACTOR "
+                        "(e.g. 0.8); the checks then apply to the mismatched loop")
+    p.add_argument("--omega-r", type=_positive, default=5.0, metavar="RAD_S", help="inner-loop gain (default 5)")
+    p.add_argument("--omega-psi", type=_positive, default=2.0, metavar="RAD_S", help="outer-loop gain (default 2)")
+    p.add_argument("--delta-s", type=float, default=0.0, metavar="X", help="symmetric brake (default 0)")
+    p.add_argument("--rho", type=_positive, default=1.225, metavar="KG_M3", help="air density (default 1.225)")
+    p.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle file (TOML); default built-in")
+    p.add_argument("--no-robustness", action="store_true",
+                   help="skip the robustness runs (onboard Cn_da, Cl_da x 0.8 and x 1.2)")
+    p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.set_defaults(func=_cmd_linear)
+
+
+def main(argv=None) -> int:      # pragma: no cover - for running the module alone
+    parser = argparse.ArgumentParser(prog="parafoil-cosim")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_linear_subcommand(sub)
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ModelInputError as exc:
+        print(f"parafoil-cosim linear: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":      # pragma: no cover
+    sys.exit(main())

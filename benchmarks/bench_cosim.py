@@ -15,9 +15,10 @@ from parafoil_cosim.orchestration.runner import ensure_fmus
 from parafoil_cosim.orchestration.scenarios import load_scenario
 
 
-def flight(sc, backend, fmus):
+def flight(sc, backend, fmus, output_interval=None):
     res = run(sc.system, backend=backend, fmus=fmus, parameters=sc.parameters, schedules=sc.schedules,
-              t_stop=sc.stop_time, h=sc.step, stop_when=StopWhen(*sc.stop_below), progress=False)
+              t_stop=sc.stop_time, h=sc.step, stop_when=StopWhen(*sc.stop_below), progress=False,
+              output_interval=output_interval)
     return res.wall_time_s, res.final_time
 
 
@@ -28,21 +29,23 @@ def main():
     args = ap.parse_args()
     sc = load_scenario("heading-tracking")
     fmus = ensure_fmus(args.fmus)
-    walls = {"fmu": [], "direct": []}
     T = None
-    for _ in range(args.repeat):
-        for backend in ("fmu", "direct"):
-            w, T = flight(sc, backend, fmus)
-            walls[backend].append(w)
-    fmu, direct = min(walls["fmu"]), min(walls["direct"])
-    print(f"heading-tracking, {T:.0f} s flight at h = {sc.step} s ({int(round(T / sc.step))} steps), "
-          f"best of {args.repeat} each, alternating")
-    print(f"  FMU backend:    {fmu:.3f} s wall, {T / fmu:.0f}x real time (target >= 100x); "
-          f"median {statistics.median(walls['fmu']):.3f} s")
-    print(f"  direct backend: {direct:.3f} s wall, {T / direct:.0f}x real time; "
-          f"median {statistics.median(walls['direct']):.3f} s")
-    print(f"  FMU overhead: {fmu / direct:.2f}x (target <= 1.5x); "
-          f"{(fmu - direct) / (T / sc.step) * 1e6:.1f} us per communication step")
+    print(f"heading-tracking flight at h = {sc.step} s, best of {args.repeat} per case, alternating")
+    for label, oi in (("every output recorded every step", None),
+                      ("outputs recorded every 0.1 s (connected signals every step)", 0.1)):
+        walls = {"fmu": [], "direct": []}
+        for _ in range(args.repeat):
+            for backend in ("fmu", "direct"):
+                w, T = flight(sc, backend, fmus, oi)
+                walls[backend].append(w)
+        fmu, direct = min(walls["fmu"]), min(walls["direct"])
+        print(f"{label}: {T:.0f} s flight, {int(round(T / sc.step))} steps")
+        print(f"  FMU backend:    {fmu:.3f} s wall, {T / fmu:.0f}x real time (target >= 100x); "
+              f"median {statistics.median(walls['fmu']):.3f} s")
+        print(f"  direct backend: {direct:.3f} s wall, {T / direct:.0f}x real time; "
+              f"median {statistics.median(walls['direct']):.3f} s")
+        print(f"  FMU overhead: {fmu / direct:.2f}x (target <= 1.5x); "
+              f"{(fmu - direct) / (T / sc.step) * 1e6:.1f} us per communication step")
 
 
 if __name__ == "__main__":

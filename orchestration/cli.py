@@ -80,7 +80,8 @@ def _cmd_run(args) -> int:
     from .runner import run_scenario
     from .scenarios import load_scenario
 
-    scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop)
+    scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop,
+                                                           output_interval=args.output_interval)
     try:
         summary = run_scenario(scenario, Path(args.out), backend=args.backend, fmu_dir=args.fmus,
                                progress=None if not args.no_progress else False)
@@ -162,6 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--step", type=_finite, default=None, metavar="H",
                    help="communication step in s (default: the scenario's, 0.01)")
     r.add_argument("--stop", type=_finite, default=None, metavar="T", help="stop time in s")
+    r.add_argument("--output-interval", type=_finite, default=None, metavar="DT",
+                   help="sampling of the result in s, a multiple of the step (default: every step); "
+                        "the unconnected outputs are read only then")
     r.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
                    help="set a parameter or start value, e.g. wind.profile=B or "
                         "controller.psi_cmd='30 deg' (repeatable; SI unless a unit is given)")

@@ -80,6 +80,13 @@ class DirectUnit:
         get = self.comp.get
         return [get(n) for n in self.outputs]
 
+    def bind_fast(self, names):
+        self._fast = list(names)
+
+    def get_fast(self):
+        get = self.comp.get
+        return [get(n) for n in self._fast]
+
     def get_state(self):
         return self.comp.get_state()
 
@@ -163,6 +170,20 @@ class FMUUnit:
         self._out_vr = (fmi2ValueReference * len(outputs))(*[self._vr(n).valueReference for n in outputs])
         self._out_buf = (fmi2Real * len(outputs))()
         self._n_in, self._n_out = len(inputs), len(outputs)
+
+    def bind_fast(self, names):
+        ctypes, fmi2Real, fmi2ValueReference = self._ct
+        self._fast_vr = (fmi2ValueReference * len(names))(*[self._vr(n).valueReference for n in names])
+        self._fast_buf = (fmi2Real * len(names))()
+        self._n_fast = len(names)
+
+    def get_fast(self):
+        raw = self._raw["fmi2GetReal"]
+        if raw is None:
+            self.fmu.fmi2GetReal(self.fmu.component, self._fast_vr, self._n_fast, self._fast_buf)
+        else:
+            self._check("fmi2GetReal", raw(self.fmu.component, self._fast_vr, self._n_fast, self._fast_buf))
+        return self._fast_buf[:]
 
     def set_start(self, name, value):
         v = self._vr(name)
@@ -279,13 +300,15 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
         schedules: dict[str, list[tuple[float, float]]] | None = None,
         initial_links: list[tuple[str, str]] | None = None,
         t_stop: float = 150.0, h: float = 0.01, t0: float = 0.0, stop_when: StopWhen | None = None,
-        progress: bool | None = None) -> Result:
+        progress: bool | None = None, output_interval: float | None = None) -> Result:
     """Run one co-simulation of `system` and return its recorded result.
 
     parameters: instance -> {variable: value} applied as start values before initialization.
     schedules: "instance.variable" -> piecewise-constant [(t, value), ...] for unconnected inputs.
     initial_links: ("a.param", "b.input"): b's input starts at a's parameter value (positions
     before the source is initialized).
+    output_interval: the result's sampling [s], a multiple of h (default h: every step).
+    Between output instants only the connected outputs (and the stop variable) are read.
     """
     if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
         raise ModelInputError(f"communication step h = {h!r} s must be a positive number")
@@ -294,6 +317,14 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
     n_steps = int(round((t_stop - t0) / h))
     if n_steps < 1:
         raise ModelInputError(f"stop time {t_stop} s and step {h} s give no communication step")
+    every = 1
+    if output_interval is not None:
+        if not (isinstance(output_interval, (int, float)) and math.isfinite(output_interval)
+                and output_interval >= h * (1 - 1e-9)):
+            raise ModelInputError(f"output interval = {output_interval!r} s must be a number >= the step {h} s")
+        every = int(round(output_interval / h))
+        if abs(every * h - output_interval) > 1e-9 * max(1.0, output_interval):
+            raise ModelInputError(f"output interval = {output_interval} s is not a multiple of the step {h} s")
     parameters = parameters or {}
     schedules = schedules or {}
     if backend not in ("fmu", "direct"):
@@ -337,8 +368,9 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
 
     latest = [0.0] * len(columns)
     result_cols = columns + sched_cols
-    rows = np.empty((n_steps + 1, len(result_cols)))
-    times = np.empty(n_steps + 1)
+    n_alloc = n_steps // every + 2
+    rows = np.empty((n_alloc, len(result_cols)))
+    times = np.empty(n_alloc)
     n_rows = 0
     current = "initialization"
 
@@ -394,48 +426,80 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
         raise ModelInputError(f"{stop_when.variable} starts at {latest[stop_idx]}, already below the "
                               f"stop height {stop_when.below}")
     order = [units[i] for i in system.order]
-    plan = [(units[i], in_src[i], offsets[i]) for i in system.order]
+    # outputs read every step: the connected ones and the stop variable; the rest only at
+    # output instants (every `every` steps, and at the last step)
+    needed = {src for src, _dst in system.connections}
+    if stop_when:
+        needed.add(stop_when.variable)
+    plan = []
+    for inst in system.order:
+        a, b = offsets[inst]
+        fast = [n for n in outputs[inst] if f"{inst}.{n}" in needed]
+        fast_pos = [col_index[f"{inst}.{n}"] for n in fast]
+        if every > 1:
+            units[inst].bind_fast(fast)
+        plan.append((units[inst], in_src[inst], a, b, fast_pos))
     jacobi = system.coupling == "jacobi"
     bar = _progress(n_steps, progress)
     stop_reason = "stop time"
-    touchdown = None
     wall0 = _time.perf_counter()
     k = 0
     last_sched = [None] * len(sched_items)
+    prev = list(latest)
+    n_cols = len(columns)
     try:
         for k in range(n_steps):
             t = t0 + k * h
+            full = every == 1 or (k + 1) % every == 0 or k == n_steps - 1
             for j, (inst_s, var_s, points) in enumerate(sched_items):
                 v = _schedule_value(points, t)
                 if v != last_sched[j]:      # piecewise constant: set only on a change
                     units[inst_s].set_input(var_s, v)
                     last_sched[j] = v
+            if stop_idx is not None:
+                prev[:] = latest
             if jacobi:
                 snapshot = list(latest)
-                for unit, src, _off in plan:
+                for unit, src, a, b, fp in plan:
                     current = unit.instance
                     if src:
                         unit.set_inputs([snapshot[i] for i in src])
-                for unit, _src, (a, b) in plan:
+                for unit, src, a, b, fp in plan:
                     current = unit.instance
                     unit.do_step(t, h)
-                for unit, _src, (a, b) in plan:
-                    latest[a:b] = unit.get_outputs()
+                for unit, src, a, b, fp in plan:
+                    current = unit.instance
+                    if full:
+                        latest[a:b] = unit.get_outputs()
+                    elif fp:
+                        for i, v in zip(fp, unit.get_fast()):
+                            latest[i] = v
             else:
-                for unit, src, (a, b) in plan:
+                for unit, src, a, b, fp in plan:
                     current = unit.instance
                     if src:
                         unit.set_inputs([latest[i] for i in src])
                     unit.do_step(t, h)
+                    if full:
+                        latest[a:b] = unit.get_outputs()
+                    elif fp:
+                        for i, v in zip(fp, unit.get_fast()):
+                            latest[i] = v
+            stopped = stop_idx is not None and latest[stop_idx] < stop_when.below
+            if stopped and not full:
+                for unit, src, a, b, fp in plan:
+                    current = unit.instance
                     latest[a:b] = unit.get_outputs()
-            times[k + 1] = t0 + (k + 1) * h
-            rows[k + 1, :len(columns)] = latest
-            for j, (inst_s, var_s, points) in enumerate(sched_items):
-                rows[k + 1, len(columns) + j] = _schedule_value(points, t)
-            n_rows = k + 2
+                full = True
+            if full:
+                times[n_rows] = t0 + (k + 1) * h
+                rows[n_rows, :n_cols] = latest
+                for j, (inst_s, var_s, points) in enumerate(sched_items):
+                    rows[n_rows, n_cols + j] = _schedule_value(points, t)
+                n_rows += 1
             if bar is not None and (k & 63) == 0:
                 bar.update(k + 1 - bar.n)
-            if stop_idx is not None and latest[stop_idx] < stop_when.below:
+            if stopped:
                 stop_reason = f"{stop_when.variable} below {stop_when.below:g}"
                 break
     except Exception as exc:  # noqa: BLE001
@@ -457,20 +521,25 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
     res = Result(result_cols, times[:n_rows].copy(), rows[:n_rows].copy(), stop_reason=stop_reason,
                  wall_time_s=wall, messages={i: u.messages() for i, u in units.items()})
     if stop_idx is not None and stop_reason != "stop time":
-        res.touchdown = _crossing(res, stop_when)
+        fresh = None if every == 1 else {col_index[c] for c in needed}
+        res.touchdown = _crossing(columns, prev, latest, t0 + k * h, h, stop_idx, stop_when.below, fresh)
     return res
 
 
-def _crossing(res: Result, stop: StopWhen) -> dict:
-    """State at the crossing of the stop height, interpolated in the last step."""
-    y = res[stop.variable]
-    i = len(y) - 1
-    f = (y[i - 1] - stop.below) / (y[i - 1] - y[i]) if y[i - 1] != y[i] else 1.0
-    row = res.data[i - 1] + f * (res.data[i] - res.data[i - 1])
-    t = res.time[i - 1] + f * (res.time[i] - res.time[i - 1])
-    out = {"time": float(t)}
-    for name, value in zip(res.columns, row):
-        out[name] = float(value)
+def _crossing(columns, before, after, t_before, h, idx, level, fresh) -> dict:
+    """Every signal at the crossing of the stop level, interpolated linearly in the last step.
+
+    With an output interval above h only the signals read every step are fresh in `before`;
+    the others are reported at the last step.
+    """
+    y0, y1 = before[idx], after[idx]
+    f = (y0 - level) / (y0 - y1) if y0 != y1 else 1.0
+    out = {"time": float(t_before + f * h)}
+    for i, name in enumerate(columns):
+        if fresh is None or i in fresh:
+            out[name] = float(before[i] + f * (after[i] - before[i]))
+        else:
+            out[name] = float(after[i])
     return out
 
 

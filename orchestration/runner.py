@@ -69,7 +69,8 @@ def run_scenario(scenario: Scenario, out_dir: Path, *, backend: str = "fmu", fmu
         try:
             res = run(scenario.system, backend=backend, fmus=fmus, parameters=params,
                       schedules=scenario.schedules, initial_links=scenario.initial_links,
-                      t_stop=scenario.stop_time, h=scenario.step, stop_when=stop, progress=progress)
+                      t_stop=scenario.stop_time, h=scenario.step, stop_when=stop, progress=progress,
+                      output_interval=scenario.output_interval)
         except CoSimError as exc:
             if exc.partial is not None:
                 exc.partial.write_csv(vdir / "result.csv")

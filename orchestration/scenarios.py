@@ -8,6 +8,7 @@ A scenario is a TOML file (built-in ones in `scenarios/`, by name):
     stop_time = 100.0                  # s
     step = 0.01                        # s, the communication step
     stop_below = ["parafoil.h", 0.0]   # optional: stop when the variable falls below
+    output_interval = 0.1              # optional: result sampling (default: every step)
 
     [parameters]                       # start values / parameters by instance.variable
     "controller.mode" = 1
@@ -89,10 +90,13 @@ class Scenario:
     initial_links: list[tuple[str, str]] = field(default_factory=list)
     variants: list[tuple[str, dict[str, dict[str, object]]]] = field(default_factory=list)
     source: str = ""
+    output_interval: float | None = None   # s; None: every communication step
 
     def with_overrides(self, sets: list[str] | None = None, step: float | None = None,
-                       stop: float | None = None) -> "Scenario":
+                       stop: float | None = None, output_interval: float | None = None) -> "Scenario":
         s = copy.deepcopy(self)
+        if output_interval is not None:
+            s.output_interval = _positive("--output-interval", output_interval)
         if step is not None:
             s.step = _positive("--step", step)
         if stop is not None:
@@ -168,7 +172,7 @@ def _params_from(system, table, where) -> dict[str, dict[str, object]]:
 
 def scenario_from_dict(doc: dict, source: str = "<dict>") -> Scenario:
     known = {"name", "description", "system", "stop_time", "step", "stop_below", "parameters",
-             "schedule", "variants", "initial_links"}
+             "schedule", "variants", "initial_links", "output_interval"}
     for key in doc:
         if key not in known:
             raise ScenarioError(f"scenario {source}: unknown key {key!r}; allowed: {', '.join(sorted(known))}")
@@ -205,7 +209,10 @@ def scenario_from_dict(doc: dict, source: str = "<dict>") -> Scenario:
                     stop_time=_positive("stop_time", parse_value(doc.get("stop_time", 150.0), "stop_time")),
                     step=_positive("step", parse_value(doc.get("step", 0.01), "step")),
                     parameters=params, schedules=schedules, stop_below=stop_below,
-                    initial_links=links, variants=variants, source=source)
+                    initial_links=links, variants=variants, source=source,
+                    output_interval=(_positive("output_interval", parse_value(doc["output_interval"],
+                                                                               "output_interval"))
+                                     if "output_interval" in doc else None))
 
 
 def builtin_scenarios() -> list[str]:

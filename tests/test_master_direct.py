@@ -141,3 +141,22 @@ def test_run_scenario_writes_result_summary_and_plot(tmp_path):
 def test_bad_step_is_refused(system):
     with pytest.raises(ModelInputError, match="step"):
         run(system, backend="direct", t_stop=1.0, h=-0.01, progress=False)
+
+
+def test_output_interval_samples_the_result_without_changing_the_flight(system):
+    """Reading the unconnected outputs only every 0.1 s changes what is recorded, not the
+    co-simulation: the sampled rows equal the full-rate rows at the same times, and the
+    touchdown (interpolated in the last step) is the same."""
+    kw = dict(backend="direct", parameters={"controller": {"mode": 2}, "parafoil": {"h0": 60.0}},
+              schedules={"controller.psi_cmd": [(0.0, 0.0), (2.0, 0.5)]}, t_stop=30.0, h=0.01,
+              stop_when=StopWhen("parafoil.h", 9.1), progress=False)
+    full = run(system, **kw)
+    samp = run(system, output_interval=0.1, **kw)
+    assert len(samp.time) < len(full.time) / 9
+    idx = np.searchsorted(full.time, samp.time)
+    np.testing.assert_allclose(samp.time, full.time[idx], atol=1e-12)
+    np.testing.assert_allclose(samp.data, full.data[idx], rtol=0, atol=1e-12)
+    for key in ("time", "parafoil.x_n", "parafoil.y_e", "parafoil.psi_p"):
+        assert samp.touchdown[key] == pytest.approx(full.touchdown[key], abs=1e-9)
+    with pytest.raises(ModelInputError, match="multiple"):
+        run(system, backend="direct", t_stop=1.0, h=0.01, output_interval=0.015, progress=False)

@@ -7,7 +7,7 @@ For every FMU the build stages, in a temporary folder:
   ``<prefix>_<tag>.fmu_common``;
 * the slave template (e.g. `fmus/parafoil9dof.py`) as the module ``<prefix>_<tag>_slave``,
   its ``_BUILD = {...}`` line rewritten to name that package;
-* resources: the vehicle (``vehicle.toml``, for the plant and the controller's onboard
+* resources: the vehicle (``vehicle.json``, for the plant and the controller's onboard
   model: what an empty vehicle file parameter means) and ``build_info.json``.
 
 ``tag`` is the first 8 hex digits of a SHA-256 over everything bundled (sources, data,
@@ -61,21 +61,24 @@ class BuildError(RuntimeError):
     """The FMU could not be built or does not validate."""
 
 
-def vehicle_toml(vehicle_file=None) -> bytes:
-    """The bytes of a vehicle file (TOML), checked with the model's own loader.
+def vehicle_json(vehicle_file=None) -> bytes:
+    """A vehicle file (TOML) as JSON bytes, checked with the model's own loader.
 
-    Built into the plant and controller FMUs as resources/vehicle.toml: the vehicle an
-    empty vehicle_file / onboard_vehicle_file parameter means.
+    Built into the plant and controller FMUs as resources/vehicle.json: the vehicle an
+    empty vehicle_file / onboard_vehicle_file parameter means. JSON, so that an FMU host
+    needs no TOML reader (Python 3.10 has none in its standard library).
     """
+    import json
+
     from ..models.errors import VehicleFileError
-    from ..models.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle
+    from ..models.vehicle import DEFAULT_VEHICLE_FILE, load_vehicle, read_vehicle_document
 
     path = Path(vehicle_file) if vehicle_file is not None else DEFAULT_VEHICLE_FILE
-    if path.suffix.lower() != ".toml":
-        raise BuildError(f"vehicle file {str(path)!r}: expected a TOML file (.toml)")
+    if path.suffix.lower() not in (".toml", ".json"):
+        raise BuildError(f"vehicle file {str(path)!r}: expected a TOML (.toml) or JSON (.json) file")
     try:
         load_vehicle(path)          # raises VehicleFileError naming the field
-        return path.read_bytes()
+        return json.dumps(read_vehicle_document(path), indent=1).encode()
     except (VehicleFileError, OSError) as exc:
         raise BuildError(f"vehicle file {str(path)!r}: {exc}") from None
 
@@ -156,7 +159,7 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
     resources: dict[str, bytes] = {}
     vehicle_name = None
     if spec.needs_vehicle:
-        resources["vehicle.toml"] = vehicle_toml(vehicle_file)
+        resources["vehicle.json"] = vehicle_json(vehicle_file)
         vehicle_name = str(vehicle_file) if vehicle_file is not None else "default"
 
     files = [("models/" + n, d) for n, d in _package_files(models_dir)]

@@ -15,7 +15,7 @@ FMI-only metadata here: no direct feedthrough (the command is computed in doStep
 initialization delta_a is the open-loop command (mode, delta_a_open, delta_a_max) and
 distance_to_target the distance of the start position; the other diagnostics start at
 exactly their start values. An empty ``onboard_vehicle_file`` means the vehicle built
-into the FMU (resources/vehicle.toml).
+into the FMU (resources/vehicle.json).
 
 The build (fmus/build.py) copies this file into the FMU under a unique module name and
 rewrites the `_BUILD` line so that the model package, bundled under a name unique to
@@ -46,7 +46,7 @@ class NDIController(_common.ComponentAdapter):
 
     COMPONENT = components.ControllerComponent
     FMI = FMI
-    RESOURCE_DEFAULTS = {"onboard_vehicle_file": "vehicle.toml"}
+    RESOURCE_DEFAULTS = {"onboard_vehicle_file": "vehicle.json"}
     BUNDLE = _BUILD["package"]
     INTERNAL_VERSION = 1
     description = ("Nonlinear dynamic inversion controller of the canopy yaw rate and heading "

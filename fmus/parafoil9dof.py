@@ -13,7 +13,7 @@ one code. What is here is FMI-only metadata (`common.component_variables`):
   inputs listed below;
 * InitialUnknowns: which knowns each output depends on at initialization (the trim
   knowns for the attitude and velocities, the start position for the position);
-* an empty ``vehicle_file`` means the vehicle built into the FMU (resources/vehicle.toml).
+* an empty ``vehicle_file`` means the vehicle built into the FMU (resources/vehicle.json).
 
 The build (fmus/build.py) copies this file into the FMU under a unique module name and
 rewrites the `_BUILD` line so that the model package, bundled under a name unique to
@@ -66,7 +66,7 @@ class Parafoil9DOF(_common.ComponentAdapter):
 
     COMPONENT = _Plant
     FMI = FMI
-    RESOURCE_DEFAULTS = {"vehicle_file": "vehicle.toml"}
+    RESOURCE_DEFAULTS = {"vehicle_file": "vehicle.json"}
     BUNDLE = _BUILD["package"]
     INTERNAL_VERSION = 2
     description = ("9-DOF parafoil-payload model (Prakash & Ananthkrishnan): canopy and payload "

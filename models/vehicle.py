@@ -19,10 +19,6 @@ import numpy as np
 from .apparent_mass import ApparentMass, lissaman_brown_per_rho
 from .errors import VehicleFileError
 
-try:  # Python >= 3.11
-    import tomllib as _toml
-except ImportError:  # pragma: no cover - Python 3.10
-    import tomli as _toml
 
 DATA_DIR = Path(__file__).parent / "data"
 DEFAULT_VEHICLE_FILE = DATA_DIR / "toglia135.toml"
@@ -300,16 +296,38 @@ def vehicle_from_dict(doc: Mapping[str, Any]) -> Vehicle:
         tables=tables, sources=sources)
 
 
-def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load and validate a vehicle file (the default vehicle when path is None)."""
-    p = Path(path) if path is not None else DEFAULT_VEHICLE_FILE
+def read_vehicle_document(path: str | Path) -> dict:
+    """The parsed vehicle file: TOML (.toml) or the same structure as JSON (.json)."""
+    p = Path(path)
+    if p.suffix.lower() == ".json":
+        import json
+        try:
+            with open(p, "rb") as fh:
+                doc = json.load(fh)
+        except FileNotFoundError:
+            raise VehicleFileError(f"vehicle file {str(p)!r} does not exist") from None
+        except ValueError as exc:
+            raise VehicleFileError(f"vehicle file {str(p)!r} is not valid JSON: {exc}") from None
+        if not isinstance(doc, dict):
+            raise VehicleFileError(f"vehicle file {str(p)!r}: expected a JSON object at the top")
+        return doc
+    try:  # Python >= 3.11; on 3.10 the tomli package (a dependency there)
+        import tomllib as toml
+    except ImportError:  # pragma: no cover
+        import tomli as toml
     try:
         with open(p, "rb") as fh:
-            doc = _toml.load(fh)
+            return toml.load(fh)
     except FileNotFoundError:
         raise VehicleFileError(f"vehicle file {str(p)!r} does not exist") from None
-    except _toml.TOMLDecodeError as exc:
+    except toml.TOMLDecodeError as exc:
         raise VehicleFileError(f"vehicle file {str(p)!r} is not valid TOML: {exc}") from None
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle file (TOML or JSON; the default vehicle when path is None)."""
+    p = Path(path) if path is not None else DEFAULT_VEHICLE_FILE
+    doc = read_vehicle_document(p)
     try:
         return vehicle_from_dict(doc)
     except VehicleFileError as exc:

@@ -136,7 +136,7 @@ def fmu(built_fmus):
 def resources(tmp_path_factory):
     """A resources folder as the FMU has it, for driving the slave class directly."""
     d = tmp_path_factory.mktemp("resources")
-    (d / "vehicle.toml").write_bytes(fmu_build.vehicle_toml())
+    (d / "vehicle.json").write_bytes(fmu_build.vehicle_json())
     return d
 
 
@@ -304,7 +304,7 @@ def test_archive_bundles_the_model_under_a_build_unique_name(fmu):
     for module in ("__init__", "components", "dynamics", "integrators", "trim", "vehicle", "errors",
                    "fmu_common"):
         assert f"resources/{package}/{module}.py" in names
-    assert "resources/vehicle.toml" in names and "binaries/linux64/Parafoil9DOF.so" in names
+    assert "resources/vehicle.json" in names and "binaries/linux64/Parafoil9DOF.so" in names
     assert f"resources/{package}/components.py" in names
     assert "class Parafoil9DOF(" in sources[f"resources/{slave}.py"]
     for name, text in sources.items():
@@ -660,3 +660,21 @@ def test_build_and_fmu_env_subcommands(tmp_path, capsys):
     assert "export LD_PRELOAD=" in capsys.readouterr().out
     with pytest.raises(fmu_build.BuildError, match="unknown FMU"):
         fmu_build.build_fmus(tmp_path, ["NoSuchFMU"])
+
+
+def test_fmus_run_on_a_host_without_a_toml_reader(built_fmus):
+    """Python 3.10 has no tomllib: the FMUs carry their vehicle as JSON and must load and step
+    in a process where importing tomllib/tomli fails."""
+    import subprocess
+    import sys
+    code = (
+        "import sys; sys.modules['tomllib'] = None; sys.modules['tomli'] = None\n"
+        "from fmpy import simulate_fmu\n"
+        f"r = simulate_fmu({str(built_fmus['Parafoil9DOF'])!r}, stop_time=1.0, output_interval=0.01,"
+        " output=['h'], debug_logging=True)\n"
+        f"c = simulate_fmu({str(built_fmus['NDIController'])!r}, stop_time=0.1, output_interval=0.01,"
+        " output=['delta_a'], debug_logging=True)\n"
+        "print(r['h'][0] - r['h'][-1])\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert 4.0 < float(out.stdout.strip().splitlines()[-1]) < 4.8     # m in 1 s: the trimmed glide

@@ -48,6 +48,13 @@ class Var:
         return "continuous" if self.type == "Real" else "discrete"
 
 
+def _vehicle(path: str, mu: float):
+    """The vehicle of a file (empty: the built-in one), rigged at mu."""
+    from .vehicle import default_vehicle, load_vehicle
+    path = path.strip()
+    return (load_vehicle(path) if path else default_vehicle()).with_rigging(mu)
+
+
 def _angle(unit):
     return "deg" if unit == "rad" else ("deg/s" if unit == "rad/s" else None)
 
@@ -208,11 +215,8 @@ class ParafoilComponent(Component):
     def initialize(self, t0: float = 0.0):
         from .dynamics import check_inputs, check_state, model_params
         from .trim import trim
-        from .vehicle import default_vehicle, load_vehicle
         val = self.values
-        path = val["vehicle_file"].strip()
-        vehicle = load_vehicle(path) if path else default_vehicle()
-        vehicle = vehicle.with_rigging(val["mu"])
+        vehicle = _vehicle(val["vehicle_file"], val["mu"])
         self.params = model_params(vehicle)
         u = check_inputs([val[n] for n in self.INPUTS], f"{self.MODEL_NAME} start values")
         da, ds, wn, we, wd, rho = u
@@ -481,11 +485,8 @@ class ControllerComponent(Component):
     def initialize(self, t0: float = 0.0):
         from .controller import NDIConfig, NDIController
         from .guidance import LandingConfig, LandingGuidance
-        from .vehicle import default_vehicle, load_vehicle
         val = self.values
-        path = val["onboard_vehicle_file"].strip()
-        vehicle = load_vehicle(path) if path else default_vehicle()
-        vehicle = vehicle.with_rigging(val["onboard_mu"]).scaled(
+        vehicle = _vehicle(val["onboard_vehicle_file"], val["onboard_mu"]).scaled(
             Cn_da=val["onboard_Cn_da_scale"], Cl_da=val["onboard_Cl_da_scale"])
         config = NDIConfig(omega_r=val["omega_r"], omega_psi=val["omega_psi"],
                            delta_a_max=val["delta_a_max"], singular_threshold=val["singular_threshold"])

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from .dynamics import (G0, IDX, ModelParams, N_STATES, _rhs_complex, _rhs_real, check_inputs,
+from .dynamics import (G0, IDX, ModelParams, _rhs_complex, _rhs_real, check_inputs,
                        model_params, solve_system)
 from .errors import ModelInputError
 from .vehicle import Vehicle

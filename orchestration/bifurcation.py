@@ -43,16 +43,15 @@ three sections is traced once (an isola not crossing them would be missed).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .argtypes import finite_float
 from ..models.dynamics import model_params, solve_system
 from ..models.errors import ModelInputError
 from ..models.trim import (NEUTRAL_TOL, REDUCED_NAMES, TrimResult, find_trims, full_state,
@@ -808,16 +807,6 @@ def oscillation_growth(vehicle: Vehicle, delta_s: float, mu: float, z_guess, t_e
 
 # ----- command line ---------------------------------------------------------------------
 
-def _finite(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return v
-
-
 def _cmd_bifurcation(args) -> int:
     from ..models.vehicle import load_vehicle
     lo, hi = args.mu_from, args.mu_to
@@ -854,30 +843,14 @@ def add_bifurcation_subcommand(subparsers) -> None:
                     "Writes DIR/branches.csv (mu, alpha_p, gamma, stable per point), "
                     "DIR/special_points.csv and .json and the seed-style plots DIR/bifurcation_alpha.png and "
                     "DIR/bifurcation_gamma.png (full line stable, dashed unstable, squares at Hopf points).")
-    b.add_argument("--mu-from", type=_finite, default=-10.0, metavar="DEG", help="start of the mu range (default -10)")
-    b.add_argument("--mu-to", type=_finite, default=15.0, metavar="DEG", help="end of the mu range (default 15)")
+    b.add_argument("--mu-from", type=finite_float, default=-10.0, metavar="DEG", help="start of the mu range (default -10)")
+    b.add_argument("--mu-to", type=finite_float, default=15.0, metavar="DEG", help="end of the mu range (default 15)")
     b.add_argument("--brake", action="append", choices=tuple(BRAKES), default=None,
                    help="symmetric brake setting (repeatable; default all three)")
-    b.add_argument("--rho", type=_finite, default=1.225, metavar="KG_M3", help="air density (default 1.225)")
+    b.add_argument("--rho", type=finite_float, default=1.225, metavar="KG_M3", help="air density (default 1.225)")
     b.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle file (TOML); default built-in")
     b.add_argument("--out", default="out-bifurcation", metavar="DIR",
                    help="output folder (default ./out-bifurcation)")
     b.add_argument("--json", action="store_true", help="print the branches and special points as JSON")
     b.add_argument("--no-plots", action="store_true", help="skip the figures")
     b.set_defaults(func=_cmd_bifurcation)
-
-
-def main(argv=None) -> int:      # pragma: no cover - for running the module alone
-    p = argparse.ArgumentParser(prog="parafoil-cosim")
-    sub = p.add_subparsers(dest="command", required=True)
-    add_bifurcation_subcommand(sub)
-    args = p.parse_args(argv)
-    try:
-        return args.func(args)
-    except ModelInputError as exc:
-        print(f"parafoil-cosim bifurcation: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":      # pragma: no cover
-    sys.exit(main())

@@ -13,18 +13,9 @@ import sys
 from pathlib import Path
 
 from ..models.errors import ModelInputError, VehicleFileError
+from .argtypes import finite_float
 
 EXIT_BAD_INPUT = 2
-
-
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
-    return v
 
 
 # ----- trim ------------------------------------------------------------------------------
@@ -139,13 +130,13 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("trim", help="steady glide or turn of the 9-DOF model and its stability",
                        description="Trim the 9-DOF parafoil-payload model in still air at the given "
                                    "brakes and rigging angle; print the trim and the eigenvalues.")
-    t.add_argument("--delta-s", type=_finite, default=0.0, metavar="X",
+    t.add_argument("--delta-s", type=finite_float, default=0.0, metavar="X",
                    help="symmetric brake, 0 (none) .. 1 (full) (default 0)")
-    t.add_argument("--delta-a", type=_finite, default=0.0, metavar="Y",
+    t.add_argument("--delta-a", type=finite_float, default=0.0, metavar="Y",
                    help="asymmetric brake d/c, -0.24 .. 0.24, positive = right brake (default 0)")
-    t.add_argument("--mu", type=_finite, default=9.0, metavar="DEG",
+    t.add_argument("--mu", type=finite_float, default=9.0, metavar="DEG",
                    help="rigging angle in degrees, positive nose down (default 9)")
-    t.add_argument("--rho", type=_finite, default=1.225, metavar="KG_M3",
+    t.add_argument("--rho", type=finite_float, default=1.225, metavar="KG_M3",
                    help="air density in kg/m3 (default 1.225, sea level)")
     t.add_argument("--vehicle", default=None, metavar="FILE",
                    help="vehicle file (TOML); default: the built-in 135 kg vehicle")
@@ -160,10 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="built-in scenario name (see `parafoil-cosim scenarios`) or a TOML file; "
                         "default heading-tracking")
     r.add_argument("--out", default="out", metavar="DIR", help="output folder (default ./out)")
-    r.add_argument("--step", type=_finite, default=None, metavar="H",
+    r.add_argument("--step", type=finite_float, default=None, metavar="H",
                    help="communication step in s (default: the scenario's, 0.01)")
-    r.add_argument("--stop", type=_finite, default=None, metavar="T", help="stop time in s")
-    r.add_argument("--output-interval", type=_finite, default=None, metavar="DT",
+    r.add_argument("--stop", type=finite_float, default=None, metavar="T", help="stop time in s")
+    r.add_argument("--output-interval", type=finite_float, default=None, metavar="DT",
                    help="sampling of the result in s, a multiple of the step (default: every step); "
                         "the unconnected outputs are read only then")
     r.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",

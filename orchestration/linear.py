@@ -64,16 +64,15 @@ found by bisection.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from .argtypes import positive_float
 from ..models.controller import NDIConfig, NDIController
 from ..models.dynamics import model_params, rhs
 from ..models.errors import ModelInputError
@@ -914,7 +913,7 @@ def report_text(doc: dict) -> str:
               "    largest h: " + (f"Gauss-Seidel {lh['gauss-seidel']:.4f} s, Jacobi {lh['jacobi']:.4f} s"
                                   if lh["gauss-seidel"] is not None else "none (the continuous loop already fails)")]
     L.append("")
-    L.append(f"  checks: " + ", ".join(f"{k} {yes(v)}" for k, v in doc["checks"].items()))
+    L.append("  checks: " + ", ".join(f"{k} {yes(v)}" for k, v in doc["checks"].items()))
     return "\n".join(L)
 
 
@@ -1001,16 +1000,6 @@ def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
 
 # ----- command line ------------------------------------------------------------------------
 
-def _positive(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive finite number")
-    return v
-
-
 def _jsonable(o):
     if isinstance(o, dict):
         return {k: _jsonable(v) for k, v in o.items() if not k.startswith("_")}
@@ -1059,36 +1048,20 @@ def add_linear_subcommand(subparsers) -> None:
                     "Jacobi coupling) with the largest h within 10 % of design, and the effect of an "
                     "onboard-model mismatch. Writes DIR/linear.json and Bode and step plots. Exit "
                     "status 1 when a check (inner, inner in the turn, outer, zero dynamics) fails.")
-    p.add_argument("--h", type=_positive, nargs="+", default=None, metavar="H",
+    p.add_argument("--h", type=positive_float, nargs="+", default=None, metavar="H",
                    help="communication steps to tabulate in s (default "
                         + " ".join(f"{h:g}" for h in DEFAULT_H) + ")")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the report")
     p.add_argument("--out", default="out-linear", metavar="DIR", help="output folder (default ./out-linear)")
-    p.add_argument("--mismatch", type=_positive, default=None, metavar="FACTOR",
+    p.add_argument("--mismatch", type=positive_float, default=None, metavar="FACTOR",
                    help="analyse with the controller's onboard Cn_da and Cl_da scaled by FACTOR "
                         "(e.g. 0.8); the checks then apply to the mismatched loop")
-    p.add_argument("--omega-r", type=_positive, default=5.0, metavar="RAD_S", help="inner-loop gain (default 5)")
-    p.add_argument("--omega-psi", type=_positive, default=2.0, metavar="RAD_S", help="outer-loop gain (default 2)")
+    p.add_argument("--omega-r", type=positive_float, default=5.0, metavar="RAD_S", help="inner-loop gain (default 5)")
+    p.add_argument("--omega-psi", type=positive_float, default=2.0, metavar="RAD_S", help="outer-loop gain (default 2)")
     p.add_argument("--delta-s", type=float, default=0.0, metavar="X", help="symmetric brake (default 0)")
-    p.add_argument("--rho", type=_positive, default=1.225, metavar="KG_M3", help="air density (default 1.225)")
+    p.add_argument("--rho", type=positive_float, default=1.225, metavar="KG_M3", help="air density (default 1.225)")
     p.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle file (TOML); default built-in")
     p.add_argument("--no-robustness", action="store_true",
                    help="skip the robustness runs (onboard Cn_da, Cl_da x 0.8 and x 1.2)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
     p.set_defaults(func=_cmd_linear)
-
-
-def main(argv=None) -> int:      # pragma: no cover - for running the module alone
-    parser = argparse.ArgumentParser(prog="parafoil-cosim")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_linear_subcommand(sub)
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except ModelInputError as exc:
-        print(f"parafoil-cosim linear: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":      # pragma: no cover
-    sys.exit(main())

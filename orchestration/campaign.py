@@ -71,7 +71,12 @@ existing Dask cluster (``dask="tcp://..."``, ``"local"`` for a LocalCluster) thr
 ``concurrent.futures`` interface (``Client.get_executor(pure=False)``). Each finished run is
 written at once to ``DIR/campaign.sqlite`` (schema below), so an interrupted campaign loses
 only the runs in flight and ``resume=True`` runs the missing ones. A run that raises (an FMU
-error, a metric that raises) is recorded as failed with its message; the campaign goes on.
+error, a metric that raises) is recorded as failed with its message; the campaign goes on. A
+run whose worker process dies (a crash inside an FMU) is re-run alone once, then recorded as
+failed. Ctrl-C stops the pool's workers at once; the runs in flight are then missing, not
+failed. Workers keep their extracted FMUs per process (the master's FMUUnit cache) and record
+every communication step (the scenario's output_interval is not used: the metrics need every
+step); traces are decimated to every ``trace_every``-th row.
 
 SQLite schema (``DIR/campaign.sqlite``)::
 
@@ -93,6 +98,7 @@ import hashlib
 import itertools
 import json
 import math
+import multiprocessing
 import os
 import socket
 import sqlite3
@@ -824,6 +830,8 @@ def _worker_fmus(plan: RunPlan) -> dict:
 def execute_run(plan: RunPlan, index: int, factors: dict) -> dict:
     """Fly run `index` with its factor values; never raises: failures come back as records."""
     from .master import CoSimError, StopWhen, run
+    if _STARTED is not None:
+        _STARTED.put(index)
     t0 = time.perf_counter()
     rec = {"index": index, "status": "ok", "error": None, "metrics": {}, "stop_reason": None,
            "sim_time_s": None, "worker": f"{socket.gethostname()}:{os.getpid()}", "trace": None}
@@ -1012,16 +1020,24 @@ def _open_store(campaign: Campaign, out_dir: Path, backend: str, resume: bool) -
     return store
 
 
-def _pool_worker_init():
-    """Pool workers leave Ctrl-C to the campaign process, which stops them (see _shutdown)."""
+_STARTED_CTX = multiprocessing.get_context()
+_STARTED = None        # in a pool worker: the queue that learns which runs started
+
+
+def _pool_worker_init(started):
+    """Pool workers leave Ctrl-C to the campaign process, which stops them (see _shutdown), and
+    report each run they start (to find the run that was in flight when a worker died)."""
     import signal
+    global _STARTED
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _STARTED = started
 
 
-def _make_executor(workers: int, dask):
+def _make_executor(workers: int, dask, started=None):
     """(executor, closer): a process pool, or the concurrent.futures face of a Dask client."""
     if dask is None:
-        return cf.ProcessPoolExecutor(max_workers=workers, initializer=_pool_worker_init), None
+        return cf.ProcessPoolExecutor(max_workers=workers, mp_context=_STARTED_CTX, initializer=_pool_worker_init,
+                                      initargs=(started,)), None
     try:
         from distributed import Client, LocalCluster
     except ImportError:  # pragma: no cover
@@ -1141,18 +1157,25 @@ def run_campaign(campaign: Campaign, out_dir: str | Path, *, workers: int | None
     return Outcome(summary, text, status, interrupted, counts["ok"] + counts["failed"])
 
 
+def _failed(i: int, error: str) -> dict:
+    return {"index": i, "status": "failed", "error": error, "metrics": {}, "stop_reason": "error",
+            "sim_time_s": None, "wall_time_s": None, "worker": None, "trace": None}
+
+
 def _run_pool(plan, todo, factors, workers, dask, record, make_bar):
-    """Submit every run, record each as it finishes; rebuild a broken process pool.
+    """Submit every run, record each as it finishes.
 
     A worker process that dies (a crash inside an FMU) breaks a ProcessPoolExecutor and every
-    run in it; the unfinished runs are resubmitted to a new pool, and a run that was in flight
-    at three breakages is recorded as failed.
+    unfinished run in it. The runs that had started and not finished are the suspects: each is
+    re-run alone in a fresh one-process pool (a second death records it as failed); the runs
+    that had not started go to a new pool.
     """
     from concurrent.futures.process import BrokenProcessPool
     pending = list(todo)
-    attempts = {i: 0 for i in todo}
+    idle_breaks = 0
     while pending:
-        executor, close = _make_executor(workers, dask)
+        started = _STARTED_CTX.SimpleQueue() if dask is None else None
+        executor, close = _make_executor(workers, dask, started)
         broken = []
         try:
             futures = {executor.submit(execute_run, plan, i, factors[i]): i for i in pending}
@@ -1166,9 +1189,7 @@ def _run_pool(plan, todo, factors, workers, dask, record, make_bar):
                     broken.append(i)
                     continue
                 except Exception as exc:  # noqa: BLE001 - e.g. a Dask worker lost: the run failed
-                    rec = {"index": i, "status": "failed", "error": f"executor: {type(exc).__name__}: {exc}",
-                           "metrics": {}, "stop_reason": "error", "sim_time_s": None, "wall_time_s": None,
-                           "worker": None, "trace": None}
+                    rec = _failed(i, f"executor: {type(exc).__name__}: {exc}")
                 record(rec)
         except BaseException:
             _shutdown(executor, cancel=True)
@@ -1178,14 +1199,28 @@ def _run_pool(plan, todo, factors, workers, dask, record, make_bar):
         _shutdown(executor, cancel=False)
         if close:
             close()
-        for i in broken:
-            attempts[i] += 1
-            if attempts[i] >= 3:
-                record({"index": i, "status": "failed", "error": "the worker process died during this run "
-                        "(three times): a crash inside an FMU?", "metrics": {}, "stop_reason": "error",
-                        "sim_time_s": None, "wall_time_s": None, "worker": None, "trace": None})
-            else:
+        if not broken:
+            continue
+        ran = set()
+        while not started.empty():
+            ran.add(started.get())
+        ran &= set(broken)
+        idle_breaks = 0 if ran else idle_breaks + 1
+        if idle_breaks >= 2:
+            raise CampaignError("the worker processes died twice before starting a run: the process pool "
+                                "cannot work here (memory? a broken installation?)")
+        for i in sorted(broken):
+            if i not in ran:
                 pending.append(i)
+                continue
+            alone, _ = _make_executor(1, None, None)
+            try:
+                record(alone.submit(execute_run, plan, i, factors[i]).result())
+            except BrokenProcessPool:
+                record(_failed(i, "the worker process died during this run (twice, the second time alone): "
+                                  "a crash inside an FMU?"))
+            finally:
+                _shutdown(alone, cancel=False)
 
 
 def _shutdown(executor, cancel: bool):

@@ -185,11 +185,13 @@ def build_parser() -> argparse.ArgumentParser:
     from ..fmus.build import add_build_subcommand
     from ..fmus.host_env import add_fmu_env_subcommand
     from .bifurcation import add_bifurcation_subcommand
+    from .campaign import add_campaign_subcommand
     from .linear import add_linear_subcommand
     add_build_subcommand(sub)
     add_fmu_env_subcommand(sub)
     add_linear_subcommand(sub)
     add_bifurcation_subcommand(sub)
+    add_campaign_subcommand(sub)
     return p
 
 

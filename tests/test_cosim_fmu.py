@@ -422,7 +422,9 @@ def test_run_scenario_writes_the_partial_result_and_the_error(built_fmus, tmp_pa
 def test_the_fmus_survive_many_loads_from_deleted_folders(built_fmus):
     """pythonfmu 0.7 executes the slave script again at each fmi2Instantiate and drops a
     reference to the module's dict each time (see fmus/common.py); hosts delete extraction
-    folders. 40 load/step/free cycles per FMU, all three interleaved, in a fresh process."""
+    folders. 40 load/step/free cycles per FMU, all three interleaved, in a fresh process.
+    The shared library is not unloaded (no freeLibrary): dlclose of a pythonfmu binary while
+    the interpreter lives on corrupted the heap at exit once in CI (README, FMUs)."""
     script = textwrap.dedent(f"""
         import shutil, gc
         from fmpy import extract, read_model_description
@@ -442,7 +444,6 @@ def test_the_fmus_survive_many_loads_from_deleted_folders(built_fmus):
                     f.doStep(0.0, 0.01)
                 f.terminate()
                 f.freeInstance()
-                f.freeLibrary()
                 shutil.rmtree(d)
             gc.collect()
         print("ok")

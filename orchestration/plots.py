@@ -42,18 +42,20 @@ def plot_flight(results, path: Path, title: str = "") -> Path:
             ax[3].plot(t, r_cmd * R2D, "--", label="r_cmd")
         ax[4].plot(t, _col(res, "parafoil.alpha_p") * R2D, label=lab)
         ax[5].plot(t, _col(res, "parafoil.gamma") * R2D, label=lab)
-        ax[6].plot(t, _col(res, "parafoil.phi_p") * R2D, label=lab or "phi_p")
-        ax[6].plot(t, _col(res, "parafoil.phi_b") * R2D, ":", label=None if lab else "phi_b")
+        line, = ax[6].plot(t, _col(res, "parafoil.phi_p") * R2D, label=lab or "phi_p")
+        # with several runs, the dotted companion lines take the run's colour
+        same = {"color": line.get_color()} if lab else {}
+        ax[6].plot(t, _col(res, "parafoil.phi_b") * R2D, ":", label=None if lab else "phi_b", **same)
         da = _col(res, "controller.delta_a")
         if da is not None:
-            ax[7].plot(t, da, label=lab or "delta_a")
+            ax[7].plot(t, da, label=lab or "delta_a", **same)
         ds = _col(res, "parafoil.delta_s")
         if ds is not None:
-            ax[7].plot(t, ds, ":", label=None if lab else "delta_s")
-        ax[8].plot(t, _col(res, "parafoil.V_a"), label=lab or "airspeed")
+            ax[7].plot(t, ds, ":", label=None if lab else "delta_s", **same)
+        ax[8].plot(t, _col(res, "parafoil.V_a"), label=lab or "airspeed", **same)
         gs = _col(res, "parafoil.ground_speed")
         if gs is not None:
-            ax[8].plot(t, gs, ":", label=None if lab else "ground speed")
+            ax[8].plot(t, gs, ":", label=None if lab else "ground speed", **same)
     titles = [("ground track", "east [m]", "north [m]"), ("height", "time [s]", "h [m]"),
               ("heading", "time [s]", "psi [deg]"), ("canopy yaw rate", "time [s]", "r_p [deg/s]"),
               ("angle of attack", "time [s]", "alpha_p [deg]"), ("glide angle", "time [s]", "gamma [deg]"),

@@ -112,13 +112,10 @@ import numpy as np
 
 from ..models.errors import ModelInputError
 from . import metrics as _metrics
+from .files import builtin_names, read_toml, resolve
 from .scenarios import ScenarioError, _check_param, _ref, load_scenario, parse_value
 from .system import System
 
-try:
-    import tomllib as _toml
-except ImportError:  # pragma: no cover
-    import tomli as _toml
 
 CAMPAIGNS_DIR = Path(__file__).parent / "campaigns"
 DB_NAME = "campaign.sqlite"
@@ -432,23 +429,13 @@ _KNOWN_KEYS = ("name", "description", "scenario", "runs", "seed", "backend", "st
 
 
 def builtin_campaigns() -> list[str]:
-    return sorted(p.stem for p in CAMPAIGNS_DIR.glob("*.toml"))
+    return builtin_names(CAMPAIGNS_DIR)
 
 
 def load_campaign(ref: str | Path) -> Campaign:
     """A built-in campaign by name, or a campaign file; every key is checked."""
-    p = Path(ref)
-    if not p.exists():
-        q = CAMPAIGNS_DIR / f"{ref}.toml"
-        if not q.exists():
-            raise CampaignError(f"campaign {str(ref)!r} is neither a file nor a built-in campaign; "
-                                f"built-in: {', '.join(builtin_campaigns()) or 'none'}")
-        p = q
-    text = p.read_text(encoding="utf-8")
-    try:
-        doc = _toml.loads(text)
-    except _toml.TOMLDecodeError as exc:
-        raise CampaignError(f"campaign file {str(p)!r} is not valid TOML: {exc}") from None
+    p = resolve(ref, CAMPAIGNS_DIR, "campaign", CampaignError)
+    doc, text = read_toml(p, "campaign", CampaignError)
     c = campaign_from_dict(doc, source=str(p), base_dir=p.resolve().parent)
     c.doc["__text__"] = text
     return c
@@ -715,7 +702,7 @@ def _requirement(r, i, where, builtin, custom, grid, group_by) -> Requirement:
     if not isinstance(metric, str):
         raise CampaignError(f"{w}: needs metric = \"<name>\" (or max_failed_runs = N)")
     if metric not in builtin and not custom:
-        hint = (f"; add it to metrics" if metric in _metrics.BUILTIN else "")
+        hint = ("; add it to metrics" if metric in _metrics.BUILTIN else "")
         raise CampaignError(f"{w}: metric {metric!r} is not computed by this campaign ({', '.join(builtin)}){hint}")
     conds = [k for k in ("within", "below", "above") if k in r]
     if "statistic" in r:

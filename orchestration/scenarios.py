@@ -33,12 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..models.errors import ModelInputError
+from .files import builtin_names, read_toml, resolve
 from .system import System, load_system
 
-try:
-    import tomllib as _toml
-except ImportError:  # pragma: no cover
-    import tomli as _toml
 
 SCENARIOS_DIR = Path(__file__).parent / "scenarios"
 DEFAULT_SCENARIO = "heading-tracking"
@@ -216,22 +213,12 @@ def scenario_from_dict(doc: dict, source: str = "<dict>") -> Scenario:
 
 
 def builtin_scenarios() -> list[str]:
-    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+    return builtin_names(SCENARIOS_DIR)
 
 
 def load_scenario(ref: str | Path | None = None) -> Scenario:
     """A built-in scenario by name, or a scenario file."""
     ref = ref or DEFAULT_SCENARIO
-    p = Path(ref)
-    if not p.exists():
-        q = SCENARIOS_DIR / f"{ref}.toml"
-        if not q.exists():
-            raise ScenarioError(f"scenario {str(ref)!r} is neither a file nor a built-in scenario; "
-                                f"built-in: {', '.join(builtin_scenarios())}")
-        p = q
-    with open(p, "rb") as fh:
-        try:
-            doc = _toml.load(fh)
-        except _toml.TOMLDecodeError as exc:
-            raise ScenarioError(f"scenario file {str(p)!r} is not valid TOML: {exc}") from None
+    p = resolve(ref, SCENARIOS_DIR, "scenario", ScenarioError)
+    doc, _text = read_toml(p, "scenario", ScenarioError)
     return scenario_from_dict(doc, str(p))

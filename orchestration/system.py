@@ -28,11 +28,8 @@ from pathlib import Path
 
 from ..models.components import Component, ParafoilComponent, WindComponent
 from ..models.errors import ModelInputError
+from .files import read_toml, resolve
 
-try:
-    import tomllib as _toml
-except ImportError:  # pragma: no cover
-    import tomli as _toml
 
 SYSTEMS_DIR = Path(__file__).parent / "systems"
 COUPLINGS = ("gauss-seidel", "jacobi")
@@ -147,17 +144,8 @@ def load_system(ref: str | Path | dict = "default") -> System:
     """A system by built-in name ('default'), file path, or dict."""
     if isinstance(ref, dict):
         return system_from_dict(ref)
-    p = Path(ref)
-    if not p.suffix:
-        p = SYSTEMS_DIR / f"{ref}.toml"
-    if not p.exists():
-        known = ", ".join(sorted(q.stem for q in SYSTEMS_DIR.glob("*.toml")))
-        raise SystemError_(f"system {str(ref)!r} is neither a file nor a built-in system ({known})")
-    with open(p, "rb") as fh:
-        try:
-            doc = _toml.load(fh)
-        except _toml.TOMLDecodeError as exc:
-            raise SystemError_(f"system file {str(p)!r} is not valid TOML: {exc}") from None
+    p = resolve(ref, SYSTEMS_DIR, "system", SystemError_)
+    doc, _text = read_toml(p, "system", SystemError_)
     return system_from_dict(doc, p.stem)
 
 

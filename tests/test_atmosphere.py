@@ -6,6 +6,7 @@ atmosphere, equal to the US standard below 32 km).
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -144,3 +145,40 @@ def test_field_below_sea_level_is_an_error_as_the_issue_asks():
 def test_field_plus_height_above_the_top_is_an_error_naming_both():
     with pytest.raises(ModelInputError, match=r"30000.0 \+ 5000.0"):
         air_at_height(5000.0, field_elevation=30000.0)
+
+
+# ----- NESC check cases (NASA/TM-2015-218675): the 1976 atmosphere along 30 000 -> 15 600 ft ---
+
+NESC_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "nesc"
+_NESC_COLUMNS = {  # NESC column -> (conversion to SI, AirState field)
+    "airDensity_slug_ft3": (515.378818, "rho"),
+    "ambientPressure_lbf_ft2": (47.880259, "p"),
+    "ambientTemperature_dgR": (5.0 / 9.0, "T"),
+    "speedOfSound_ft_s": (0.3048, "a"),
+}
+
+
+def _nesc_errors(path):
+    import csv
+    worst = dict.fromkeys(_NESC_COLUMNS, 0.0)
+    with open(path, newline="") as fh:
+        for row in csv.DictReader(fh):
+            air = atmosphere(float(row["altitudeMsl_ft"]) * 0.3048)
+            for col, (k, field) in _NESC_COLUMNS.items():
+                ref = float(row[col]) * k
+                worst[col] = max(worst[col], abs(getattr(air, field) - ref) / ref)
+    return worst
+
+
+@pytest.mark.skipif(not NESC_DIR.is_dir(), reason="NESC check-case data not beside the project")
+def test_atmosphere_agrees_with_the_nesc_check_case_tools():
+    """Each NESC file is one simulation tool's answer; the spread between tools is the
+    tolerance. Ours lies within that spread for every tool (the worst tool, sim_01, differs
+    from the others by ~2e-3 in pressure) and agrees with the closest tool (sim_04) to 1e-5."""
+    files = sorted(NESC_DIR.glob("Atmos_0[234]_sim_0*.csv"))
+    assert len(files) >= 6
+    errors = {f.name: _nesc_errors(f) for f in files}
+    for name, worst in errors.items():
+        assert max(worst.values()) < 2.5e-3, (name, worst)
+    best = min(errors.values(), key=lambda w: max(w.values()))
+    assert max(best.values()) < 2e-5

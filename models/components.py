@@ -38,6 +38,7 @@ class Var:
     max: float | None = None
     variability: str | None = None  # default: fixed for parameters, continuous/discrete otherwise
     display_unit: str | None = None  # e.g. "deg" for angles
+    choices: tuple[str, ...] | None = None  # allowed values of a String (case-insensitive)
 
     @property
     def effective_variability(self) -> str:
@@ -138,7 +139,10 @@ def _coerce(model, var: Var, value):
             if not isinstance(value, (bool, int)) or value not in (0, 1, True, False):
                 raise TypeError
             return bool(value)
-        return str(value)
+        text = str(value)
+        if var.choices is not None and text.strip().lower() not in {c.lower() for c in var.choices}:
+            raise ModelInputError(f"{model}: {var.name} = {value!r} is not one of {', '.join(var.choices)}")
+        return text
     except (TypeError, ValueError):
         raise ModelInputError(f"{model}: {var.name} = {value!r} is not a valid {var.type}") from None
 
@@ -296,7 +300,7 @@ class ParafoilComponent(Component):
 def _wind_variables():
     from .wind import PROFILE_NAMES, TURBULENCE_LEVELS
     return (
-        Var("profile", "parameter", type="String", start="calm",
+        Var("profile", "parameter", type="String", start="calm", choices=PROFILE_NAMES,
             description="mean wind profile: " + ", ".join(PROFILE_NAMES)),
         Var("wind_speed", "parameter", start=0.0, unit="m/s", min=0.0, max=100.0,
             description="reference speed: the speed of 'constant', W20 (speed at 6.096 m) of 'log'"),
@@ -310,7 +314,7 @@ def _wind_variables():
             description="height of the ground above sea level"),
         Var("dT", "parameter", start=0.0, unit="K", min=-100.0, max=100.0,
             description="temperature offset of a non-standard day"),
-        Var("turbulence", "parameter", type="String", start="none",
+        Var("turbulence", "parameter", type="String", start="none", choices=TURBULENCE_LEVELS,
             description="Dryden turbulence level: " + ", ".join(TURBULENCE_LEVELS)),
         Var("seed", "parameter", type="Integer", start=0, min=0, max=2 ** 31 - 1,
             description="seed of the turbulence random generator"),

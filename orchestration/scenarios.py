@@ -153,6 +153,8 @@ def _check_param(system: System, inst: str, var: str, value, where: str):
             raise ScenarioError(f"{where} = {value!r}: {inst}.{var} expects true or false")
     else:
         value = str(value)
+        if v.choices is not None and value.strip().lower() not in {c.lower() for c in v.choices}:
+            raise ScenarioError(f"{where} = {value!r}: {inst}.{var} must be one of {', '.join(v.choices)}")
     return value
 
 

@@ -121,6 +121,9 @@ def test_scenario_values_and_overrides():
         load_scenario("glide").with_overrides(["parafoil.h0=-5"])
     with pytest.raises(ScenarioError, match="built-in"):
         load_scenario("nope")
+    with pytest.raises(ScenarioError, match="must be one of calm, constant, log, A, B, C, D, table"):
+        load_scenario("landing").with_overrides(["wind.profile=E"])
+    assert load_scenario("landing").with_overrides(["wind.profile=b"]).parameters["wind"]["profile"] == "b"
 
 
 def test_run_scenario_writes_result_summary_and_plot(tmp_path):

@@ -111,6 +111,12 @@ class Component:
                 "values": dict(self.values)}
 
     def set_state(self, state: dict):
+        """Restore `get_state()`: everything is checked before anything changes (subclasses
+        check their own part first, then call `_commit`)."""
+        self._commit(self._parse_state(state))
+
+    def _parse_state(self, state) -> tuple[dict, float, bool]:
+        """(values, time, initialized) of a state dict, validated; changes nothing."""
         if not isinstance(state, dict) or state.get("model") != self.MODEL_NAME:
             raise ModelInputError(f"{self.MODEL_NAME}: the state is not a {self.MODEL_NAME} state")
         values = state.get("values")
@@ -120,9 +126,10 @@ class Component:
         if not isinstance(t, (int, float)) or not math.isfinite(t):
             raise ModelInputError(f"{self.MODEL_NAME}: the state's time {t!r} is not a finite number")
         new = {name: _coerce(self.MODEL_NAME, self._vars[name], v) for name, v in values.items()}
-        self.values = new
-        self.time = float(t)
-        self.initialized = bool(state.get("initialized", True))
+        return new, float(t), bool(state.get("initialized", True))
+
+    def _commit(self, parsed):
+        self.values, self.time, self.initialized = parsed
 
 
 def _coerce(model, var: Var, value):
@@ -255,6 +262,10 @@ class ParafoilComponent(Component):
                 "gamma": math.atan2(wd, gs), "ground_speed": gs,
                 "F_c_n": float(sol.F_c[0]), "F_c_e": float(sol.F_c[1]), "F_c_d": float(sol.F_c[2])}
 
+    def set(self, name: str, value):
+        super().set(name, value)
+        self._derived_valid = False     # the derived outputs depend on the inputs
+
     def get(self, name: str):
         if name in self.DERIVED and not self._derived_valid:
             if not self.initialized:
@@ -285,10 +296,11 @@ class ParafoilComponent(Component):
                 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in x)):
             raise ModelInputError(f"{self.MODEL_NAME}: the state's x is not a list of "
                                   f"{len(self.state_names)} finite numbers")
-        super().set_state(state)
-        if self.initialized and self.params is None:
+        parsed = self._parse_state(state)
+        if parsed[2] and self.params is None:
             raise ModelInputError(f"{self.MODEL_NAME}: cannot restore an initialized state into an "
                                   f"instance that was never initialized")
+        self._commit(parsed)
         self.x = [float(v) for v in x]
         self._publish()
 
@@ -343,9 +355,9 @@ class WindComponent(Component):
         super().__init__()
         self.field = None
 
-    def config(self):
+    def config(self, values: dict | None = None):
         from .wind import WindConfig
-        val = self.values
+        val = self.values if values is None else values
         profile = val["profile"].strip()
         p = profile.lower()
         kw = dict(profile=profile, field_elevation=val["field_elevation"], dT=val["dT"],
@@ -388,13 +400,16 @@ class WindComponent(Component):
         return s
 
     def set_state(self, state: dict):
-        super().set_state(state)
+        parsed = self._parse_state(state)
         f = state.get("field")
         if f is not None:
-            if self.field is None:
+            field = self.field
+            if field is None:
                 from .wind import WindField
-                self.field = WindField(self.config())
-            self.field.set_state(f)
+                field = WindField(self.config(parsed[0]))
+            field.set_state(f)          # checks everything before it changes anything
+            self.field = field
+        self._commit(parsed)
 
 
 # ==========================================================================================
@@ -543,6 +558,7 @@ class ControllerComponent(Component):
         if c is not None and self.ctrl is None:
             raise ModelInputError(f"{self.MODEL_NAME}: cannot restore an initialized state into an "
                                   f"instance that was never initialized")
+        parsed = self._parse_state(state)
         if c is not None:
-            self.ctrl.set_state(c)
-        super().set_state(state)
+            self.ctrl.set_state(c)      # checks everything before it changes anything
+        self._commit(parsed)

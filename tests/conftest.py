@@ -15,3 +15,17 @@ def built_fmus(tmp_path_factory) -> dict:
     fmus = {path.stem: path for path in build_fmus(out)}
     assert set(fmus) == set(FMU_SPECS) >= {"Parafoil9DOF", "WindAtmosphere", "NDIController"}
     return fmus
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    """The default vehicle (models/data/toglia135.toml)."""
+    from parafoil_cosim.models.vehicle import default_vehicle
+    return default_vehicle()
+
+
+@pytest.fixture(scope="session")
+def glide(vehicle):
+    """Its trimmed straight glide at mu = 9 deg, sea level."""
+    from parafoil_cosim.models.trim import trim
+    return trim(0.0, 0.0, vehicle=vehicle)

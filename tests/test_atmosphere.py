@@ -21,7 +21,7 @@ from parafoil_cosim.models.atmosphere import (
 )
 from parafoil_cosim.models.errors import ModelInputError
 
-ambiance = pytest.importorskip("ambiance")
+import ambiance  # noqa: E402  (test dependency: the independent oracle; never skipped)
 
 # reference-data.md, "US Standard Atmosphere": geometric altitude, T K, p Pa, rho kg/m^3, a m/s
 NOTES_TABLE = [

@@ -422,7 +422,7 @@ def test_a_campaign_killed_midway_and_resumed_gives_the_uninterrupted_table(tmp_
 
 
 def test_the_dask_path_runs_the_same_campaign_through_a_local_cluster(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # test dependency: the Dask path is always tested
     # no factors at all: three runs with equal values must still be three tasks (pure=False)
     same = _with(tmp_path, "same.toml", textwrap.dedent("""\
         name = "same"
@@ -449,17 +449,14 @@ def test_the_dask_path_runs_the_same_campaign_through_a_local_cluster(tmp_path):
 def test_the_fmu_backend_is_the_default_and_gives_the_direct_backends_metrics(tmp_path):
     """The campaign runs the FMUs (the product) unless told otherwise."""
     from parafoil_cosim.orchestration.runner import ensure_fmus
-    try:
-        ensure_fmus(tmp_path / "fmus")
-    except Exception as exc:  # noqa: BLE001
-        pytest.skip(f"the FMUs cannot be built yet: {exc}")
+    ensure_fmus(tmp_path / "fmus")
     p = _with(tmp_path, "default.toml", write_campaign(tmp_path, runs=2).read_text().replace('backend = "direct"\n', ""))
     assert load_campaign(p).backend == "fmu"
     fmu = run_campaign(load_campaign(p), tmp_path / "fmu", workers=2, fmu_dir=tmp_path / "fmus", progress=False,
                        plots=False)
     direct = run_campaign(load_campaign(p), tmp_path / "direct", backend="direct", workers=0, progress=False,
                           plots=False)
-    assert fmu.summary["runs_ok"] == 2
+    assert fmu.summary["runs_ok"] == 2 and direct.summary["runs_ok"] == 2
     for a, b in zip(db_rows(tmp_path / "fmu"), db_rows(tmp_path / "direct")):
         for k, v in b["metrics"].items():
             assert a["metrics"][k] == pytest.approx(v, rel=1e-9, abs=1e-9), k

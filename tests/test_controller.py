@@ -22,22 +22,11 @@ from parafoil_cosim.models.controller import (
 from parafoil_cosim.models.dynamics import IDX, model_params, rhs
 from parafoil_cosim.models.errors import ModelInputError
 from parafoil_cosim.models.trim import trim
-from parafoil_cosim.models.vehicle import default_vehicle
 
 from closed_loop import fly
 
 DEG = math.pi / 180.0
 OMEGA_R, OMEGA_PSI = 5.0, 2.0          # seed section VI
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return default_vehicle()
-
-
-@pytest.fixture(scope="module")
-def glide(vehicle):
-    return trim(0.0, 0.0, vehicle=vehicle)
 
 
 @pytest.fixture(scope="module")

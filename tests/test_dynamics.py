@@ -12,25 +12,14 @@ from parafoil_cosim.models.apparent_mass import lissaman_brown
 from parafoil_cosim.models.errors import ModelInputError
 from parafoil_cosim.models.integrators import integrate_step, simulate
 from parafoil_cosim.models.trim import trim
-from parafoil_cosim.models.vehicle import default_vehicle
 
 G = 9.80665
 RHO0 = 1.225
 
 
 @pytest.fixture(scope="module")
-def vehicle():
-    return default_vehicle()
-
-
-@pytest.fixture(scope="module")
 def params(vehicle):
     return dyn.model_params(vehicle)
-
-
-@pytest.fixture(scope="module")
-def glide(vehicle):
-    return trim(0.0, 0.0, vehicle=vehicle)
 
 
 def dcm(phi, theta, psi):

@@ -24,23 +24,11 @@ from parafoil_cosim.models.guidance import (
     LandingConfig, LandingGuidance, Phase, WaypointGuidance, bearing, calibrate_uturn,
     ground_speed_along, line_following_course, orbit_course, uturn_heading_command,
     wind_corrected_heading)
-from parafoil_cosim.models.trim import trim
-from parafoil_cosim.models.vehicle import default_vehicle
 
 from closed_loop import fly
 
 DEG = math.pi / 180.0
 TOUCHDOWN = 9.1               # m, NASA study: the run ends at 30 ft
-
-
-@pytest.fixture(scope="module")
-def vehicle():
-    return default_vehicle()
-
-
-@pytest.fixture(scope="module")
-def glide(vehicle):
-    return trim(0.0, 0.0, vehicle=vehicle)
 
 
 @pytest.fixture(scope="module")

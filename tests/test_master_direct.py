@@ -163,3 +163,23 @@ def test_output_interval_samples_the_result_without_changing_the_flight(system):
         assert samp.touchdown[key] == pytest.approx(full.touchdown[key], abs=1e-9)
     with pytest.raises(ModelInputError, match="multiple"):
         run(system, backend="direct", t_stop=1.0, h=0.01, output_interval=0.015, progress=False)
+
+
+def test_a_refused_component_state_changes_nothing():
+    """set_state checks the whole state (values and the turbulence generator) before it changes
+    anything: a corrupted generator state leaves the component exactly as it was."""
+    import copy
+    from parafoil_cosim.models.components import WindComponent
+    w = WindComponent()
+    w.set("profile", "A")
+    w.set("turbulence", "light")
+    w.initialize(0.0)
+    w.do_step(0.0, 0.01)
+    before = copy.deepcopy(w.get_state())
+    other = copy.deepcopy(before)
+    other["time"] = 5.0
+    other["values"]["wind_n"] = 99.0
+    other["field"]["turbulence"]["zeta"] = ["not a number"] * 5
+    with pytest.raises(ModelInputError):
+        w.set_state(other)
+    assert w.get_state() == before

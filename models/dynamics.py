@@ -412,7 +412,7 @@ class SystemSolution(NamedTuple):
 
 def solve_system(x, u, params: ModelParams) -> SystemSolution:
     """Assemble and solve eq. 4; returns the accelerations, the joint force and air data."""
-    x = np.asarray(x, dtype=float).tolist()
+    x = x if type(x) is list else np.asarray(x, dtype=float).tolist()   # hot path: lists pass
     A, B, _kin, aux = _assemble_real(x, list(u), params)
     z = np.array(_solve_real(A, B))
     alpha, beta, V, fa, fb, _q = aux
@@ -422,7 +422,7 @@ def solve_system(x, u, params: ModelParams) -> SystemSolution:
 
 def system_matrices(x, u, params: ModelParams):
     """(A, B) of eq. 4 as numpy arrays at state x and input u (for the NDI and tests)."""
-    x = np.asarray(x, dtype=float).tolist()
+    x = x if type(x) is list else np.asarray(x, dtype=float).tolist()   # hot path: lists pass
     A, B, _kin, _aux = _assemble_real(x, list(u), params)
     return A, np.array(B)
 
@@ -448,7 +448,7 @@ def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     coefficients) and A does not depend on delta_a: one assembly and one transposed solve
     give the terms, with no second copy of any equation.
     """
-    x = np.asarray(x, dtype=float).tolist()
+    x = x if type(x) is list else np.asarray(x, dtype=float).tolist()   # hot path: lists pass
     u = list(u)
     u[0] = 0.0
     A, B0, _k, aux = _assemble_real(x, u, params)

@@ -494,8 +494,8 @@ def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = 
             if full:
                 times[n_rows] = t0 + (k + 1) * h
                 rows[n_rows, :n_cols] = latest
-                for j, (inst_s, var_s, points) in enumerate(sched_items):
-                    rows[n_rows, n_cols + j] = _schedule_value(points, t)
+                for j, v in enumerate(last_sched):
+                    rows[n_rows, n_cols + j] = v      # the value held over this step
                 n_rows += 1
             if bar is not None and (k & 63) == 0:
                 bar.update(k + 1 - bar.n)

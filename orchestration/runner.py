@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 from ..models.errors import ModelInputError
+from . import metrics
 from .master import CoSimError, Result, StopWhen, run
 from .scenarios import Scenario
 
@@ -112,8 +113,9 @@ def _summary(scenario: Scenario, variant: str, res: Result, backend: str, error:
             "height": td["parafoil.h"], "psi_p_deg": math.degrees(td["parafoil.psi_p"]),
             "ground_speed": td.get("parafoil.ground_speed"),
             "descent_rate": td["parafoil.w_c"],
-            "miss_distance": math.hypot(td["parafoil.x_n"] - _param(scenario, "controller", "target_n"),
-                                        td["parafoil.y_e"] - _param(scenario, "controller", "target_e")),
+            "miss_distance": metrics.miss_distance(res, {
+                "controller.target_n": _param(scenario, "controller", "target_n"),
+                "controller.target_e": _param(scenario, "controller", "target_e")}),
         }
     if len(res.time) > 1 and "parafoil.r_p" in res.columns:
         n = len(res.time)

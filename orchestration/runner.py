@@ -17,12 +17,14 @@ MODELS = ("Parafoil9DOF", "WindAtmosphere", "NDIController")
 
 
 def _source_hash() -> str:
-    """Hash of the package sources an FMU bundles: a changed model means new FMUs."""
+    """Hash of what an FMU bundles (sources, data, the compiled core): a changed model means
+    new FMUs."""
     root = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
     for sub in ("models", "fmus"):
         for p in sorted((root / sub).rglob("*")):
-            if p.is_file() and p.suffix in (".py", ".toml", ".csv") and "__pycache__" not in p.parts:
+            if p.is_file() and p.suffix not in (".pyc", ".pyo") and "__pycache__" not in p.parts \
+                    and not p.name.startswith("."):
                 h.update(p.relative_to(root).as_posix().encode())
                 h.update(p.read_bytes())
     return h.hexdigest()[:12]

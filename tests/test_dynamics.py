@@ -2,6 +2,7 @@
 apparent-mass values, finite differences, an adaptive solver and the seed's behaviours."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,6 +130,58 @@ def test_block_system_satisfies_its_equations(params, glide):
     np.testing.assert_allclose(np.concatenate([sol.omega_b_dot, sol.omega_p_dot, sol.V_c_dot, sol.F_c]),
                                z, rtol=1e-10, atol=1e-9)
     assert np.linalg.cond(A) < 1e6
+
+
+def _random_points(glide, n, seed=7):
+    """States scattered around the glide (rates, attitudes, velocities) and random inputs."""
+    rng = np.random.default_rng(seed)
+    x0 = glide.state()
+    for _ in range(n):
+        x = x0 + rng.normal(0.0, 0.3, 18)
+        x[15:18] += rng.normal(0.0, 3.0, 3)
+        u = [rng.uniform(-0.24, 0.24), rng.uniform(0.0, 1.0), *rng.normal(0.0, 3.0, 3),
+             rng.uniform(0.6, 1.3)]
+        yield x.tolist(), u
+
+
+def test_block_elimination_solves_the_assembled_system_everywhere(params, glide):
+    """The closed-form elimination of eq. 4 equals LAPACK on the assembled 12x12 system, and
+    the NDI's affine yaw terms equal the r_p_dot row of A^-1 applied to B and its partials."""
+    for x, u in _random_points(glide, 60):
+        A, B = dyn.system_matrices(x, u, params)
+        z = np.linalg.solve(A, B)
+        sol = dyn.solve_system(x, u, params)
+        got = np.concatenate([sol.omega_b_dot, sol.omega_p_dot, sol.V_c_dot, sol.F_c])
+        np.testing.assert_allclose(got, z, rtol=1e-9, atol=1e-9 * np.abs(z).max())
+        # r_p_dot(delta_a) from the assembled system, at +-delta_a: affine on each branch
+        ya = dyn.yaw_acceleration_affine(x, u, params)
+        for da in (u[0], -u[0], 0.0):
+            _A, Bd = dyn.system_matrices(x, [da, *u[1:]], params)
+            r_dot = np.linalg.solve(A, Bd)[dyn.Z_R_P_DOT]
+            assert ya.r0 + ya.r_odd * da + ya.r_even * abs(da) == pytest.approx(r_dot, rel=1e-9, abs=1e-9)
+
+
+def test_compiled_core_is_the_python_source(params, glide):
+    """The Cython-compiled core and the plain-Python eq4 give the same numbers (both IEEE
+    doubles through the same libm functions: equal to the last bit here, 1e-13 allowed)."""
+    plain = dyn._load_core("float")
+    assert not plain.COMPILED
+    for x, u in _random_points(glide, 100, seed=3):
+        for what in (dyn._eq4.RHS, dyn._eq4.YAW_AFFINE):
+            a = np.array(dyn._eq4.evaluate(x, u, params.packed, what))
+            b = np.array(plain.evaluate(x, u, params.packed, what))
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+
+
+def test_installed_core_is_compiled_where_a_compiler_exists():
+    """A broken build configuration would silently cost a factor of ~15 in speed."""
+    import shutil
+    import sysconfig
+    cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
+    if shutil.which(cc) and sysconfig.get_paths().get("include") and \
+            Path(sysconfig.get_paths()["include"], "Python.h").exists():
+        assert dyn.COMPILED, ("a C compiler and Python headers are here but the model core is not "
+                              "compiled: reinstall (pip install .) with Cython available")
 
 
 def test_complex_step_jacobian_matches_finite_differences(params, glide):

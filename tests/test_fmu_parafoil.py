@@ -493,13 +493,17 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
         bundled_integrators = sys.modules[package + ".integrators"]
         assert bundled_integrators.integrate_step is not sabotage
         root = Path(fmu_build.MODELS_DIR).resolve().parent
-        for mod in (slave, slave.components, slave.dynamics, bundled_integrators, slave._common):
+        for mod in (slave, slave.components, slave.dynamics, bundled_integrators, slave._common,
+                    slave.dynamics._eq4):
             assert root not in Path(mod.__file__).resolve().parents
             assert "resources" in Path(mod.__file__).parts
+        # the compiled model core travels with the FMU and is used there as on the host
+        assert slave.dynamics.COMPILED == host_dynamics.COMPILED
     assert w_c == pytest.approx(4.4, abs=0.15)
     assert h[-1] == pytest.approx(1000.0 - w_c * 1.0, abs=1e-6)     # a steady glide for 1 s
 
 
+@pytest.mark.filterwarnings("ignore:the compiled model core does not match")
 def test_two_builds_of_different_code_run_side_by_side(fmu, tmp_path):
     """A build from a modified model (gravity 9.0) and the normal one, in one process.
 
@@ -509,9 +513,10 @@ def test_two_builds_of_different_code_run_side_by_side(fmu, tmp_path):
     """
     models = tmp_path / "models"
     shutil.copytree(fmu_build.MODELS_DIR, models, ignore=shutil.ignore_patterns("__pycache__"))
-    src = (models / "dynamics.py").read_text()
+    src = (models / "eq4.py").read_text()
     assert "\nG0 = 9.80665\n" in src
-    (models / "dynamics.py").write_text(src.replace("\nG0 = 9.80665\n", "\nG0 = 9.0\n"))
+    # the edited source must win over a compiled core built from the original one
+    (models / "eq4.py").write_text(src.replace("\nG0 = 9.80665\n", "\nG0 = 9.0\n"))
     variant = fmu_build.build_fmu("Parafoil9DOF", tmp_path / "out", models_dir=models)
     with Host(fmu, "normal") as a, Host(variant, "variant") as b:
         a.init()

@@ -1,0 +1,16 @@
+"""The few names of Cython's pure-Python mode that `eq4` uses, for when Cython is absent.
+
+The annotations and decorators only carry types for the compiler; uncompiled they are inert.
+"""
+
+compiled = False
+double = float
+Py_ssize_t = int
+
+
+def cfunc(f):
+    return f
+
+
+def inline(f):
+    return f

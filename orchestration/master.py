@@ -143,6 +143,16 @@ class FMUUnit:
         # the status is checked here as fmpy would
         funcs = getattr(self.fmu, "_functions", {})
         self._raw = {n: funcs.get(n) for n in ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal")}
+        # fmi2SetReal/fmi2GetReal once more, without argtypes, called with arguments
+        # converted once in `bind`: ctypes' per-call argument conversion is a third of
+        # such a call's cost (~1 us of ~3 us here)
+        self._comp = ctypes.c_void_p(self.fmu.component)
+        self._set_real = self._get_real = None
+        dll = getattr(self.fmu, "dll", None)
+        if dll is not None and all(self._raw.values()):
+            lib = ctypes.CDLL(dll._name, handle=dll._handle)   # the loaded library, no dlopen
+            self._set_real, self._get_real = lib.fmi2SetReal, lib.fmi2GetReal
+            self._set_real.restype = self._get_real.restype = ctypes.c_int
 
     def _check(self, fname, status):
         if status > 1:    # fmi2Warning
@@ -170,19 +180,23 @@ class FMUUnit:
         self._out_vr = (fmi2ValueReference * len(outputs))(*[self._vr(n).valueReference for n in outputs])
         self._out_buf = (fmi2Real * len(outputs))()
         self._n_in, self._n_out = len(inputs), len(outputs)
+        self._c_n_in, self._c_n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(len(outputs))
 
     def bind_fast(self, names):
         ctypes, fmi2Real, fmi2ValueReference = self._ct
         self._fast_vr = (fmi2ValueReference * len(names))(*[self._vr(n).valueReference for n in names])
         self._fast_buf = (fmi2Real * len(names))()
         self._n_fast = len(names)
+        self._c_n_fast = ctypes.c_size_t(len(names))
 
     def get_fast(self):
-        raw = self._raw["fmi2GetReal"]
-        if raw is None:
+        get = self._get_real
+        if get is None:
             self.fmu.fmi2GetReal(self.fmu.component, self._fast_vr, self._n_fast, self._fast_buf)
         else:
-            self._check("fmi2GetReal", raw(self.fmu.component, self._fast_vr, self._n_fast, self._fast_buf))
+            status = get(self._comp, self._fast_vr, self._c_n_fast, self._fast_buf)
+            if status > 1:
+                self._check("fmi2GetReal", status)
         return self._fast_buf[:]
 
     def set_start(self, name, value):
@@ -211,11 +225,13 @@ class FMUUnit:
     def set_inputs(self, values):
         buf = self._in_buf
         buf[:] = values
-        raw = self._raw["fmi2SetReal"]
-        if raw is None:
+        put = self._set_real
+        if put is None:
             self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, buf)
         else:
-            self._check("fmi2SetReal", raw(self.fmu.component, self._in_vr, self._n_in, buf))
+            status = put(self._comp, self._in_vr, self._c_n_in, buf)
+            if status > 1:
+                self._check("fmi2SetReal", status)
 
     def set_input(self, name, value):
         self.fmu.setReal([self._vr(name).valueReference], [float(value)])
@@ -225,14 +241,18 @@ class FMUUnit:
         if raw is None:
             self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
         else:
-            self._check("fmi2DoStep", raw(self.fmu.component, t, h, 1))
+            status = raw(self._comp, t, h, 1)
+            if status > 1:
+                self._check("fmi2DoStep", status)
 
     def get_outputs(self):
-        raw = self._raw["fmi2GetReal"]
-        if raw is None:
+        get = self._get_real
+        if get is None:
             self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_buf)
         else:
-            self._check("fmi2GetReal", raw(self.fmu.component, self._out_vr, self._n_out, self._out_buf))
+            status = get(self._comp, self._out_vr, self._c_n_out, self._out_buf)
+            if status > 1:
+                self._check("fmi2GetReal", status)
         return self._out_buf[:]
 
     def get_state(self):

@@ -1,4 +1,4 @@
-# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+# cython: language_level=3, cdivision=True
 """The scalar source of the 9-DOF equations (eq. 1-20 and the 12x12 system of eq. 4).
 
 This file is the one place where the equations of motion are written. It is plain
@@ -227,7 +227,9 @@ def evaluate(x, u, packed, what):
         i = n - 2
         alpha_f = 1.0 + 0.0 * alpha
     else:
-        i = bisect.bisect_right(t_alpha, ar) - 1
+        # (a NaN alpha lands here too: keep the index inside the table, the NaN propagates
+        # to the derivatives and the integrator reports a non-finite state)
+        i = min(max(bisect.bisect_right(t_alpha, ar) - 1, 0), n - 2)
         ta0: cython.double = t_alpha[i]
         ta1: cython.double = t_alpha[i + 1]
         alpha_f = (alpha - ta0) / (ta1 - ta0)

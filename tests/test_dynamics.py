@@ -373,6 +373,18 @@ def test_bad_inputs_are_refused_by_name(u, word):
         dyn.check_inputs(u)
 
 
+def test_a_state_gone_non_finite_inside_a_step_is_reported_not_crashed(params, glide):
+    """The hot path does not check its inputs: a NaN airspeed (alpha NaN) must still keep the
+    table lookup inside the table and come out as NaN derivatives, which the integrator
+    reports by name and time."""
+    x = glide.state().tolist()
+    x[dyn.IDX["u_c"]] = float("nan")
+    d = dyn.rhs_tuple(0.0, x, (0.0, 0.0, 0.0, 0.0, 0.0, 1.2), params)
+    assert any(math.isnan(v) for v in d)
+    with pytest.raises(ModelInputError, match="non-finite"):
+        integrate_step(x, (0.0, 0.0, 0.0, 0.0, 0.0, 1.2), params, 3.0, 0.01)
+
+
 def test_bad_state_is_refused_by_name(glide):
     x = glide.state()
     x[dyn.IDX["q_b"]] = float("nan")

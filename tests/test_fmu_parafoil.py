@@ -680,6 +680,8 @@ def test_fmus_run_on_a_host_without_a_toml_reader(built_fmus):
         f"c = simulate_fmu({str(built_fmus['NDIController'])!r}, stop_time=0.1, output_interval=0.01,"
         " output=['delta_a'], debug_logging=True)\n"
         "print(r['h'][0] - r['h'][-1])\n")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    # -X faulthandler: should the process crash, stderr shows where
+    out = subprocess.run([sys.executable, "-X", "faulthandler", "-c", code], capture_output=True, text=True,
+                         timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert 4.0 < float(out.stdout.strip().splitlines()[-1]) < 4.8     # m in 1 s: the trimmed glide

@@ -2,14 +2,15 @@
 co-simulation slave.
 
 A thin adapter over `models.components.ControllerComponent`, which declares the
-interface (parameters omega_r, omega_psi, delta_a_max, singular_threshold, the onboard
+interface (parameters omega_r, omega_psi, omega_d, delta_a_max, singular_threshold, the onboard
 model onboard_vehicle_file, onboard_mu, onboard_Cn_da_scale, onboard_Cl_da_scale, the
 landing target and guidance settings; inputs mode, delta_a_open, r_cmd, psi_cmd,
 delta_s, the 18 plant states named as the plant's outputs, wind_n/e/d, rho; outputs
-delta_a and the diagnostics r_cmd_used, psi_cmd_used, r_p_dot_desired, saturated,
+delta_a and the diagnostics r_cmd_used, psi_cmd_used, r_p_dot_desired, d_hat, saturated,
 singular, guidance_phase, distance_to_target) and computes the command (zero-order
 hold: computed in doStep from the inputs at t, held over the step). Its FMU state holds
-the controller and the guidance state (`NDIController.get_state()`).
+the controller (disturbance observer included) and the guidance state
+(`NDIController.get_state()`).
 
 FMI-only metadata here: no direct feedthrough (the command is computed in doStep); at
 initialization delta_a is the open-loop command (mode, delta_a_open, delta_a_max) and
@@ -37,7 +38,8 @@ FMI = {
     "delta_a": {"init_depends_on": ("mode", "delta_a_open", "delta_a_max")},
     "distance_to_target": {"init_depends_on": ("x_n", "y_e", "target_n", "target_e")},
 }
-for _name in ("r_cmd_used", "psi_cmd_used", "r_p_dot_desired", "saturated", "singular", "guidance_phase"):
+for _name in ("r_cmd_used", "psi_cmd_used", "r_p_dot_desired", "d_hat", "saturated", "singular",
+              "guidance_phase"):
     FMI[_name] = {"exact": True}
 
 

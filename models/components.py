@@ -423,6 +423,9 @@ def _controller_variables():
             description="inner (yaw-rate) loop bandwidth"),
         Var("omega_psi", "parameter", start=2.0, unit="rad/s", min=1e-3, max=1e3,
             description="outer (heading) loop bandwidth, below omega_r"),
+        Var("omega_d", "parameter", start=20.0, unit="rad/s", min=0.0, max=1e3,
+            description="bandwidth of the yaw-acceleration disturbance observer that makes the inner "
+                        "loop robust to onboard-model errors; 0: the seed's law exactly"),
         Var("delta_a_max", "parameter", start=DELTA_A_MAX, unit="1", min=1e-3, max=DELTA_A_MAX,
             description="brake saturation |delta_a| <= delta_a_max"),
         Var("singular_threshold", "parameter", start=0.01, unit="1", min=1e-6, max=0.999,
@@ -474,6 +477,9 @@ def _controller_variables():
         Var("psi_cmd_used", "output", unit="rad", display_unit="deg",
             description="heading command of the outer loop (from psi_cmd or the guidance)"),
         Var("r_p_dot_desired", "output", unit="rad/s2", description="desired canopy yaw acceleration"),
+        Var("d_hat", "output", unit="rad/s2",
+            description="disturbance observer's estimate of the yaw acceleration the onboard model "
+                        "misses (plant minus model); 0 with omega_d = 0"),
         Var("saturated", "output", unit="1", description="1 when the brake command is clipped, else 0"),
         Var("singular", "output", unit="1",
             description="1 when the inversion is near-singular and the proportional fallback acts, else 0"),
@@ -508,7 +514,8 @@ class ControllerComponent(Component):
         vehicle = _vehicle(val["onboard_vehicle_file"], val["onboard_mu"]).scaled(
             Cn_da=val["onboard_Cn_da_scale"], Cl_da=val["onboard_Cl_da_scale"])
         config = NDIConfig(omega_r=val["omega_r"], omega_psi=val["omega_psi"],
-                           delta_a_max=val["delta_a_max"], singular_threshold=val["singular_threshold"])
+                           delta_a_max=val["delta_a_max"], singular_threshold=val["singular_threshold"],
+                           omega_d=val["omega_d"])
         settings = dict(target_n=val["target_n"], target_e=val["target_e"],
                         touchdown_height=val["touchdown_height"], loiter_radius=val["loiter_radius"],
                         height_margin=val["height_margin"])
@@ -540,6 +547,7 @@ class ControllerComponent(Component):
         val["r_cmd_used"] = out.r_cmd
         val["psi_cmd_used"] = out.psi_cmd
         val["r_p_dot_desired"] = out.r_p_dot_desired
+        val["d_hat"] = out.d_hat
         val["saturated"] = 1.0 if out.saturated else 0.0
         val["singular"] = 1.0 if out.singular else 0.0
         g = out.guidance

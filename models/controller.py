@@ -51,16 +51,35 @@ division by a small number ever happens.
 
 Saturation. delta_a is clipped to [-delta_a_max, delta_a_max] (delta_a_max in (0, 0.24],
 the seed's brake range). `saturated` is set whenever the clip acted. Neither loop has an
-integrator, so there is no windup: while saturated the command simply stays at the limit
+integrator on its error (the observer compares the model with the clipped command), so
+there is no windup: while saturated the command simply stays at the limit
 and the loops resume the linear response as soon as the demand comes back inside it.
 An optional limit r_cmd_max on the heading loop's yaw-rate command (default none, as in
 the seed) keeps turns gentle, e.g. pre-stall.
 
-Model mismatch. Nothing integrates the error, so a wrong control derivative leaves a
-steady yaw-rate error in mode 1: r0 (the yaw acceleration at delta_a = 0, mostly the yaw
-damping) is cancelled with the onboard model's value while the correction is scaled by
-b_true/b_onboard. In mode 2 the heading still converges (a straight glide needs r_p = 0).
-tests/test_controller.py measures it for Cn_da, Cl_da scaled by 0.8 and 1.2.
+Model mismatch and the disturbance observer. The seed's law cancels r0 (the yaw
+acceleration at delta_a = 0, the model's natural yaw dynamics) with the onboard model's
+value and scales the correction by b_true/b_onboard. With the effectiveness
+underestimated (onboard Cn_da, Cl_da x 0.8) the plant gets b_true/b_onboard = 1.25 times
+the correction, i.e. a quarter of its own yaw dynamics turned around: the lateral mode
+near 0.62 rad/s goes unstable and the glide falls into a limit cycle (delta_a +-0.14); x
+1.2 leaves a steady yaw-rate error (65 % of the command). The controller therefore
+estimates what its model misses, per unit of yaw acceleration, with a first-order
+disturbance observer (omega_d, default 20 rad/s = 4 omega_r; 0 = the seed's law exactly):
+
+    z' = r_p_dot_model(x, delta_a) + d_hat,   d_hat = omega_d (r_p - z),
+
+so that d_hat follows d = r_p_dot_true - r_p_dot_model through omega_d / (s + omega_d),
+and the inversion targets r_p_dot_desired - d_hat. With an exact onboard model d = 0 and
+d_hat stays 0: the loop is the seed's, exactly first order at omega_r. With a mismatch
+the observer integrates it away (DC gain 1) and the loop stays stable. Sampled at the
+controller's step dt (the time since the previous call) with delta_a held: z advances by
+the trapezoid of the model's yaw acceleration along the path (at the previous and the
+present state, with the previous command), the gain is (1 - exp(-omega_d dt)) / dt so
+the estimate's error decays as in continuous time at any step. The observer uses the
+clipped command, so saturation causes no windup; it restarts (z = r_p, d_hat = 0) after
+open-loop mode and after a singular inversion. tests/test_controller.py and the linear
+analysis measure it for Cn_da, Cl_da scaled by 0.8 and 1.2.
 
 Modes: 0 open loop (delta_a passed through, clipped), 1 yaw-rate command (r_cmd, optional
 r_cmd_dot), 2 heading command (psi_cmd), 3 guidance: psi_cmd from the guidance object the
@@ -150,6 +169,8 @@ class NDIConfig:
         inversion is declared singular (module docstring), in (0, 1).
     r_cmd_max: optional limit on the heading loop's yaw-rate command [rad/s] (the seed has
         none: inf). The inner-loop input r_cmd in mode 1 is not limited.
+    omega_d: bandwidth of the yaw-acceleration disturbance observer [rad/s] (module
+        docstring); 0 switches it off, leaving the seed's law exactly.
     """
 
     omega_r: float = 5.0
@@ -157,6 +178,7 @@ class NDIConfig:
     delta_a_max: float = DELTA_A_MAX
     singular_threshold: float = 0.01
     r_cmd_max: float = math.inf
+    omega_d: float = 20.0
 
     def __post_init__(self):
         w_r = require_finite("omega_r", self.omega_r)
@@ -178,7 +200,11 @@ class NDIConfig:
         r = float(self.r_cmd_max)
         if r != r or r <= 0.0:
             raise ModelInputError(f"r_cmd_max = {self.r_cmd_max!r} rad/s; expected a value > 0 (inf for none)")
-        for name in ("omega_r", "omega_psi", "delta_a_max", "singular_threshold", "r_cmd_max"):
+        w_d = require_finite("omega_d", self.omega_d)
+        if not (0.0 <= w_d <= 1e3):
+            raise ModelInputError(f"omega_d = {w_d} rad/s; expected a value in [0, 1000] (0 = no "
+                                  f"disturbance observer)")
+        for name in ("omega_r", "omega_psi", "delta_a_max", "singular_threshold", "r_cmd_max", "omega_d"):
             object.__setattr__(self, name, float(getattr(self, name)))
 
     def as_dict(self) -> dict:
@@ -275,17 +301,27 @@ class ControlOutput(NamedTuple):
     effectiveness: float         # |r_odd| - |r_even| at this state [rad/s^2]
     mode: ControlMode
     guidance: Any = None         # GuidanceOutput in mode 3
+    d_hat: float = 0.0           # disturbance observer's yaw-acceleration estimate [rad/s^2]
 
 
-STATE_SCHEMA = "ndi_controller/1"
+STATE_SCHEMA = "ndi_controller/2"
+
+
+def observer_gain(omega_d: float, dt: float) -> float:
+    """Discrete observer gain L with 1 - L dt = exp(-omega_d dt): the estimate's error decays
+    as in continuous time at any step (omega_d for dt -> 0)."""
+    if dt <= 0.0:
+        return omega_d
+    x = omega_d * dt
+    return -math.expm1(-x) / dt
 
 
 class NDIController:
     """The two-loop NDI controller with its own onboard model.
 
-    ``command(x, delta_s, wind_ned, rho, mode=..., ...)`` evaluates the law. The only state
-    kept between calls is the last output (for reporting) and the guidance's state; both
-    are captured by ``get_state``/``set_state``.
+    ``command(x, delta_s, wind_ned, rho, mode=..., ...)`` evaluates the law. The state kept
+    between calls: the disturbance observer's, the last output (for reporting) and the
+    guidance's; all captured by ``get_state``/``set_state``.
     """
 
     def __init__(self, config: NDIConfig | None = None, vehicle: Vehicle | None = None,
@@ -304,6 +340,12 @@ class NDIController:
         self.b_nominal = b
         self.guidance = guidance
         self._last = (0.0, False, False)
+        # disturbance observer: (z, a, d_hat, delta_a) after the last call, or None (restart)
+        self._obs: tuple | None = None
+
+    def reset_observer(self) -> None:
+        """Forget the observer's history: the next call starts it at z = r_p, d_hat = 0."""
+        self._obs = None
 
     # ---- evaluation -------------------------------------------------------------------
     def command(self, x, delta_s: float, wind_ned, rho: float, *, mode=ControlMode.HEADING,
@@ -311,21 +353,75 @@ class NDIController:
                 r_cmd_dot: float = 0.0, dt: float = 0.0) -> ControlOutput:
         """Brake command at plant state x (18) with delta_s, wind estimate (n, e, d), density rho.
 
-        dt [s] is the time since the previous call, passed to the guidance in mode 3 (its
-        performance filter); the laws themselves are memoryless.
+        dt [s] is the time since the previous call: the disturbance observer integrates over
+        it, and the guidance (mode 3) uses it in its performance filter. A fixed-step master
+        passes its communication step h. dt = 0 (the default) is an isolated evaluation: the
+        law without the observer's estimate (d_hat = 0), the observer's state untouched.
 
         Raises ModelInputError for a non-finite or mis-sized state, a non-finite command,
-        an unknown mode, or delta_s/rho out of range.
+        an unknown mode, a negative dt, or delta_s/rho out of range.
         """
+        sampled = dt != 0.0
+        out, obs = self.evaluate(x, delta_s, wind_ned, rho, self._obs if sampled else None, mode=mode,
+                                 delta_a=delta_a, r_cmd=r_cmd, psi_cmd=psi_cmd, r_cmd_dot=r_cmd_dot, dt=dt)
+        if sampled:
+            self._obs = obs
+        self._last = (out.delta_a, out.saturated, out.singular)
+        return out
+
+    def evaluate(self, x, delta_s: float, wind_ned, rho: float, observer, *, mode=ControlMode.HEADING,
+                 delta_a: float = 0.0, r_cmd: float = 0.0, psi_cmd: float = 0.0,
+                 r_cmd_dot: float = 0.0, dt: float = 0.0):
+        """`command` with the observer state passed in and returned, (output, observer):
+        the discrete controller as a function (the sampled-data analysis linearises it).
+        The guidance, in mode 3, still advances its own state."""
         m = parse_mode(mode)
         x = _check_state_fast(x)
+        dt = require_finite("dt", dt)
+        if dt < 0.0:
+            raise ModelInputError(f"dt = {dt} s; expected the time since the previous call, >= 0")
         cfg = self.config
         if m is ControlMode.OPEN_LOOP:
             da = require_finite("delta_a", delta_a)
             out_da, sat = clip_brake(da, cfg.delta_a_max)
-            out = ControlOutput(out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m)
-            self._last = (out_da, sat, False)
-            return out
+            return ControlOutput(out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m), None
+        rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd,
+                                                             r_cmd_dot, dt)
+        r_p = x[_I_R]
+        d_hat = 0.0
+        z = r_p
+        if cfg.omega_d > 0.0 and observer is not None:
+            # advance the observer over the last interval (delta_a_prev held; trapezoidal in
+            # the model's yaw acceleration along the path), then the estimate at this state
+            z0, a0, d0, da0 = observer
+            a1 = ya.r0 + ya.r_odd * da0 + ya.r_even * abs(da0)
+            z = z0 + dt * (0.5 * (a0 + a1) + d0)
+            d_hat = observer_gain(cfg.omega_d, dt) * (r_p - z)
+        out = self._inverted(rd - d_hat, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat)
+        if cfg.omega_d > 0.0 and not out.singular:
+            a = ya.r0 + ya.r_odd * out.delta_a + ya.r_even * abs(out.delta_a)
+            return out, (z, a, d_hat, out.delta_a)
+        return out, None     # no model to compare with: the observer restarts when it is back
+
+    def evaluate_continuous(self, x, delta_s: float, wind_ned, rho: float, z: float, *,
+                            mode=ControlMode.HEADING, r_cmd: float = 0.0, psi_cmd: float = 0.0,
+                            r_cmd_dot: float = 0.0):
+        """The continuous-time counterpart (for the linear analysis), (output, z_dot):
+        d_hat = omega_d (r_p - z), z_dot = r_p_dot_model(x, delta_a) + d_hat."""
+        m = parse_mode(mode)
+        if m not in (ControlMode.YAW_RATE, ControlMode.HEADING):
+            raise ModelInputError(f"evaluate_continuous: mode {m.name.lower()}; expected yaw_rate or heading")
+        x = _check_state_fast(x)
+        rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd,
+                                                             r_cmd_dot, 0.0)
+        d_hat = self.config.omega_d * (x[_I_R] - float(z))
+        out = self._inverted(rd - d_hat, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat)
+        z_dot = ya.r0 + ya.r_odd * out.delta_a + ya.r_even * abs(out.delta_a) + d_hat
+        return out, z_dot
+
+    def _law(self, x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd, r_cmd_dot, dt):
+        """Desired yaw acceleration (eq. 23, with eq. 28-29 in modes 2-3) and the affine terms."""
+        cfg = self.config
         u = _plant_inputs(delta_s, wind_ned, rho)
         g_out = None
         psi_dot_d = 0.0
@@ -345,25 +441,30 @@ class NDIController:
             r_cmd_dot = 0.0   # the seed's cascade: r_cmd treated as piecewise constant
         rd = yaw_rate_law(r_cmd, x[_I_R], cfg.omega_r, r_cmd_dot)
         ya: YawAffine = yaw_acceleration_affine(x, u, self.params)
-        inv = invert_yaw_affine(rd, ya.r0, ya.r_odd, ya.r_even, self.b_nominal, cfg.singular_threshold)
+        return rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya
+
+    def _inverted(self, r_dot_target, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat) -> ControlOutput:
+        cfg = self.config
+        inv = invert_yaw_affine(r_dot_target, ya.r0, ya.r_odd, ya.r_even, self.b_nominal,
+                                cfg.singular_threshold)
         out_da, sat = clip_brake(inv.delta_a, cfg.delta_a_max)
-        self._last = (out_da, sat, inv.singular)
-        return ControlOutput(out_da, inv.delta_a, r_cmd, float(psi_cmd), rd, psi_dot_d, sat,
-                             inv.singular, inv.effectiveness, m, g_out)
+        return ControlOutput(out_da, inv.delta_a, r_cmd, float(psi_cmd), r_dot_target + d_hat, psi_dot_d,
+                             sat, inv.singular, inv.effectiveness, m, g_out, d_hat)
 
     # ---- state ------------------------------------------------------------------------
     def get_state(self) -> dict:
-        """JSON-serialisable state: last output and the guidance's state (None without one)."""
+        """JSON-serialisable state: observer, last output and the guidance's state (None without one)."""
         da, sat, sing = self._last
+        obs = None if self._obs is None else dict(zip(("z", "a", "d_hat", "delta_a"), map(float, self._obs)))
         return {"schema": STATE_SCHEMA, "last_delta_a": float(da), "last_saturated": bool(sat),
-                "last_singular": bool(sing),
+                "last_singular": bool(sing), "observer": obs,
                 "guidance": self.guidance.get_state() if self.guidance is not None else None}
 
     def set_state(self, state: Mapping) -> None:
-        """Restore a state from `get_state` (validated; raises ModelInputError)."""
+        """Restore a state from `get_state` (validated; raises ModelInputError, changing nothing)."""
         if not isinstance(state, Mapping) or state.get("schema") != STATE_SCHEMA:
             raise ModelInputError(f"controller state: expected a mapping with schema {STATE_SCHEMA!r}")
-        for key in ("last_delta_a", "last_saturated", "last_singular", "guidance"):
+        for key in ("last_delta_a", "last_saturated", "last_singular", "observer", "guidance"):
             if key not in state:
                 raise ModelInputError(f"controller state: missing key {key!r}")
         da = require_range("controller state last_delta_a", state["last_delta_a"],
@@ -374,6 +475,15 @@ class NDIController:
             if not isinstance(v, bool):
                 raise ModelInputError(f"controller state: {key} = {v!r}; expected true or false")
             flags.append(v)
+        o = state["observer"]
+        obs = None
+        if o is not None:
+            if not isinstance(o, Mapping) or set(o) != {"z", "a", "d_hat", "delta_a"}:
+                raise ModelInputError("controller state: observer must be null or a mapping with keys "
+                                      "z, a, d_hat, delta_a")
+            obs = tuple(require_finite(f"controller state observer {k}", o[k]) for k in ("z", "a", "d_hat"))
+            obs += (require_range("controller state observer delta_a", o["delta_a"],
+                                  -self.config.delta_a_max, self.config.delta_a_max),)
         g = state["guidance"]
         if (g is None) != (self.guidance is None):
             raise ModelInputError("controller state: guidance state present/absent does not match this "
@@ -382,6 +492,7 @@ class NDIController:
         if g is not None:
             self.guidance.set_state(g)
         self._last = (da, flags[0], flags[1])
+        self._obs = obs
 
 
 def _check_state_fast(x) -> list:

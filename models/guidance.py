@@ -356,7 +356,7 @@ def calibrate_uturn(vehicle=None, ndi_config=None, rho: float = 1.225, delta_s: 
                 t_u, t_end = k_done * h, k * h
                 return UTurn(t_u, x[_IN] - x0[_IN] + tr.ground_speed * (t_end - t_u),
                              abs(x[_IE] - x0[_IE]), x0[_IH] - x[_IH] - tr.descent_rate * (t_end - t_u))
-        out = ctl.command(x, delta_s, wind, rho, mode=2, psi_cmd=psi_cmd)
+        out = ctl.command(x, delta_s, wind, rho, mode=2, psi_cmd=psi_cmd, dt=h)
         x = integrate_step(x, (out.delta_a, delta_s, 0.0, 0.0, 0.0, rho), params, k * h, h, 1)
     raise ModelInputError(f"calibrate_uturn: the vehicle did not complete a U-turn within {t_max} s")
 

@@ -74,7 +74,7 @@ import numpy as np
 
 from .argtypes import positive_float
 from ..models.controller import NDIConfig, NDIController
-from ..models.dynamics import model_params, rhs
+from ..models.dynamics import IDX as IDX_NED, model_params, rhs
 from ..models.errors import ModelInputError
 from ..models.trim import REDUCED_NAMES, TrimResult, full_state, reduced_jacobian, reduced_state, trim
 from ..models.vehicle import Vehicle, default_vehicle
@@ -134,31 +134,57 @@ def plant_system(vehicle: Vehicle, delta_s: float = 0.0, rho: float = 1.225, nam
 COMMANDS = {"yaw_rate": "r_cmd", "heading": "psi_cmd", "heading_error": "e_psi"}
 
 
+OBSERVER_STATE = "z_obs"
+
+
+def _mode_kwargs(mode: str, c: float, xh) -> dict:
+    if mode == "yaw_rate":
+        return dict(mode=1, r_cmd=c)
+    if mode == "heading":
+        return dict(mode=2, psi_cmd=c)
+    return dict(mode=2, psi_cmd=c + float(xh[HF["psi_p"]]))
+
+
 def controller_system(ctrl: NDIController, mode: str, delta_s: float = 0.0, rho: float = 1.225,
                       name: str = "controller"):
-    """The NDI controller as a static `control.nlsys`: inputs `HF_STATES` and the command
-    (r_cmd, psi_cmd or e_psi for mode 'yaw_rate', 'heading', 'heading_error'), output delta_a."""
+    """The NDI controller as a `control.nlsys`: inputs `HF_STATES` and the command (r_cmd,
+    psi_cmd or e_psi for mode 'yaw_rate', 'heading', 'heading_error'), output delta_a.
+    Static for omega_d = 0 (the seed's law); with the disturbance observer it has one
+    state, `z_obs` (`NDIController.evaluate_continuous`)."""
     import control
     if mode not in COMMANDS:
         raise ModelInputError(f"controller mode {mode!r}; expected one of {', '.join(COMMANDS)}")
     ds, rho = float(delta_s), float(rho)
     wind = (0.0, 0.0, 0.0)
-    i_psi = HF["psi_p"]
+    inputs = list(HF_STATES) + [COMMANDS[mode]]
 
-    def output(t, x, u, params):
+    if ctrl.config.omega_d == 0.0:
+        def output(t, x, u, params):
+            xh = u[:18]
+            o, _ = ctrl.evaluate(hf_to_ned(xh), ds, wind, rho, None, **_mode_kwargs(mode, float(u[18]), xh))
+            return [o.delta_a]
+
+        return control.nlsys(None, output, inputs=inputs, outputs=["delta_a"], name=name)
+
+    def both(z, u):
         xh = u[:18]
-        c = float(u[18])
-        xn = hf_to_ned(xh)
-        if mode == "yaw_rate":
-            o = ctrl.command(xn, ds, wind, rho, mode=1, r_cmd=c)
-        elif mode == "heading":
-            o = ctrl.command(xn, ds, wind, rho, mode=2, psi_cmd=c)
-        else:
-            o = ctrl.command(xn, ds, wind, rho, mode=2, psi_cmd=c + float(xh[i_psi]))
-        return [o.delta_a]
+        return ctrl.evaluate_continuous(hf_to_ned(xh), ds, wind, rho, float(z[0]),
+                                        **_mode_kwargs(mode, float(u[18]), xh))
 
-    return control.nlsys(None, output, inputs=list(HF_STATES) + [COMMANDS[mode]], outputs=["delta_a"],
-                         name=name)
+    return control.nlsys(lambda t, z, u, params: [both(z, u)[1]],
+                         lambda t, z, u, params: [both(z, u)[0].delta_a],
+                         inputs=inputs, outputs=["delta_a"], states=[OBSERVER_STATE], name=name)
+
+
+def observer_guess(ctrl: NDIController, x_ned, delta_a: float, delta_s: float, rho: float) -> list:
+    """The observer state at a closed-loop equilibrium: z_dot = 0 needs d_hat = -r_p_dot_model,
+    i.e. z = r_p + r_p_dot_model(x, delta_a) / omega_d ([] without an observer)."""
+    if ctrl.config.omega_d == 0.0:
+        return []
+    from ..models.dynamics import yaw_acceleration_affine
+    ya = yaw_acceleration_affine(list(x_ned), (0.0, delta_s, 0.0, 0.0, 0.0, rho), ctrl.params)
+    a = ya.r0 + ya.r_odd * delta_a + ya.r_even * abs(delta_a)
+    return [float(x_ned[IDX_NED["r_p"]]) + a / ctrl.config.omega_d]
 
 
 def closed_loop(plant, controller, name: str):
@@ -167,8 +193,8 @@ def closed_loop(plant, controller, name: str):
     import control
     cmd = controller.input_labels[-1]
     return control.interconnect([plant, controller], inplist=[cmd], outlist=list(HF_STATES) + ["delta_a"],
-                                inputs=[cmd], outputs=list(HF_STATES) + ["delta_a"], states=list(HF_STATES),
-                                name=name)
+                                inputs=[cmd], outputs=list(HF_STATES) + ["delta_a"],
+                                states=list(HF_STATES) + list(controller.state_labels), name=name)
 
 
 def linearize_central(sys, x, u, eps: float = 1e-6):
@@ -198,10 +224,10 @@ def operating_point(loop, x_guess, command: float, drop: int):
     redundant one) zero. Returns (x, u)."""
     import control
     ix = [HF["x_n"], HF["y_e"], HF["h"], HF["psi_p"], HF["dpsi"]]
-    idx = [4 + j for j in range(14) if j != drop]
+    idx = [4 + j for j in range(14) if j != drop] + list(range(18, loop.nstates))   # + the observer
     with warnings.catch_warnings():
         # python-control 0.10.2 counts every output as a constraint in its degrees-of-freedom
-        # warning even when no output values are given (y0 None): 13 unknowns, 13 equations here
+        # warning even when no output values are given (y0 None): as many unknowns as equations
         warnings.filterwarnings("ignore", message="number of constraints")
         op = control.find_operating_point(loop, np.asarray(x_guess, dtype=float), [command], iu=[0], ix=ix,
                                           idx=idx, return_result=True)
@@ -226,8 +252,8 @@ def turn_guess(ctrl: NDIController, vehicle: Vehicle, r_cmd: float, delta_s: flo
     sign = 1.0 if r_cmd >= 0 else -1.0
 
     def mismatch(tr):
-        return ctrl.command(tr.state().tolist(), delta_s, (0.0, 0.0, 0.0), rho, mode=1,
-                            r_cmd=r_cmd).delta_a - tr.delta_a
+        out, _ = ctrl.evaluate(tr.state().tolist(), delta_s, (0.0, 0.0, 0.0), rho, None, mode=1, r_cmd=r_cmd)
+        return out.delta_a - tr.delta_a
 
     prev_tr = trim(0.0, delta_s, vehicle=vehicle, rho=rho)
     f_prev = mismatch(prev_tr)
@@ -322,7 +348,12 @@ def _drop_negligible_modes(sys, rel: float = 1e-9):
         return sys
     W = np.linalg.inv(V)
     res = np.abs((C @ V).ravel() * (W @ B).ravel())
-    drop = res < rel * np.max(res)
+    # a structural neutral mode (zero eigenvalue, z = 1 sampled) that the finite-difference
+    # linearisation of the sampled observer leaves weakly coupled (residue ~1e-6 of the
+    # largest, |lambda| ~1e-5 1/s, a time constant of days): no dynamics of the loop, but an
+    # integrator in its DC gain
+    dist = np.abs(lam - 1.0) / float(sys.dt) if sys.isdtime(strict=True) else np.abs(lam)
+    drop = (res < rel * np.max(res)) | ((dist < 1e-4) & (res < 1e-4 * np.max(res)))
     if not np.any(drop):
         return sys
     keep = ~drop
@@ -500,20 +531,74 @@ class LinearConfig:
 class LoopModels:
     """Linearised loops at one operating point."""
 
-    x_op: np.ndarray
+    x_op: np.ndarray          # closed-loop state: the 18 heading-frame states (+ z_obs)
     u_op: np.ndarray
     delta_a: float
     closed: object            # linearised closed loop (all states; outputs states + delta_a)
     plant: object             # linearised plant (input delta_a)
-    gain: np.ndarray          # controller: delta_a = gain @ [x; command] (deviations)
+    gain: np.ndarray          # static part of the controller: delta_a = gain @ [x; command]
+    controller: object        # the linearised controller (A, B, C, D: observer state z_obs)
 
 
 def _linearise(plant_nl, ctrl_nl, loop_nl, x_op, u_op) -> LoopModels:
     closed = linearize_central(loop_nl, x_op, u_op)
-    da = float(ctrl_nl._out(0.0, [], np.concatenate([x_op, u_op]))[0])
-    plant = linearize_central(plant_nl, x_op, [da])
-    K = linearize_central(ctrl_nl, [], np.concatenate([x_op, u_op]))
-    return LoopModels(x_op, u_op, da, closed, plant, np.asarray(K.D)[0])
+    xp, xc = x_op[:18], x_op[18:]
+    da = float(ctrl_nl._out(0.0, xc, np.concatenate([xp, u_op]))[0])
+    plant = linearize_central(plant_nl, xp, [da])
+    K = linearize_central(ctrl_nl, xc, np.concatenate([xp, u_op]))
+    return LoopModels(x_op, u_op, da, closed, plant, np.asarray(K.D)[0], K)
+
+
+def discrete_controller(ctrl: NDIController, mode: str, x_hf, command: float, delta_a: float, h: float,
+                        delta_s: float, rho: float, eps: float = 1e-6):
+    """The controller as the sampled system it is (`NDIController.evaluate` at step h),
+    linearised at a steady operating point by central differences:
+
+        delta_a_k = Kx x_k + Ks s_(k-1) + Kc c_k,   s_k = Sx x_k + Ss s_(k-1) + Sc c_k.
+
+    s is the observer's memory in minimal form (empty for omega_d = 0): what the next step
+    needs of (z, a, d_hat, delta_a), w = z + h (a/2 + d_hat) and delta_a. Returns
+    (Kx, Ks, Kc, Sx, Ss, Sc) as 2-D arrays."""
+    from ..models.controller import observer_gain
+    from ..models.dynamics import yaw_acceleration_affine
+    wind = (0.0, 0.0, 0.0)
+    x_hf = np.asarray(x_hf, dtype=float)
+    n_s = 2 if ctrl.config.omega_d > 0.0 else 0
+    if n_s:
+        # the sampled observer's fixed point at this equilibrium: d_hat = -a, z = r_p - d_hat / L
+        xn = hf_to_ned(x_hf)
+        ya = yaw_acceleration_affine(xn, (0.0, delta_s, 0.0, 0.0, 0.0, rho), ctrl.params)
+        a = ya.r0 + ya.r_odd * delta_a + ya.r_even * abs(delta_a)
+        z = xn[IDX_NED["r_p"]] + a / observer_gain(ctrl.config.omega_d, h)
+        s_op = np.array([z - 0.5 * h * a, delta_a])
+    else:
+        s_op = np.zeros(0)
+
+    def F(v):
+        xh, sv, c = v[:18], v[18:18 + n_s], v[-1]
+        obs = (sv[0], 0.0, 0.0, sv[1]) if n_s else None      # the same w = z + h (a/2 + d_hat)
+        out, new = ctrl.evaluate(hf_to_ned(xh), delta_s, wind, rho, obs, dt=h, **_mode_kwargs(mode, float(c), xh))
+        if not n_s:
+            return np.array([out.delta_a])
+        if new is None:
+            raise ModelInputError("the observer restarted at the operating point (singular inversion)")
+        z1, a1, d1, da1 = new
+        return np.array([out.delta_a, z1 + h * (0.5 * a1 + d1), da1])
+
+    v0 = np.concatenate([x_hf, s_op, [command]])
+    f0 = F(v0)
+    if n_s and np.max(np.abs(f0[1:] - s_op)) > 1e-9 * max(1.0, float(np.max(np.abs(s_op)))):
+        raise ModelInputError(f"the sampled observer is not at rest at the operating point "
+                              f"(residual {np.max(np.abs(f0[1:] - s_op)):.3g})")
+    J = np.empty((1 + n_s, v0.size))
+    for j in range(v0.size):
+        dv = np.zeros(v0.size)
+        dv[j] = eps
+        J[:, j] = (F(v0 + dv) - F(v0 - dv)) / (2.0 * eps)
+    J[np.abs(J) < 1e-12 * np.max(np.abs(J))] = 0.0        # round-off of the differences
+    Kx, Ks, Kc = J[:1, :18], J[:1, 18:18 + n_s], J[:1, -1:]
+    Sx, Ss, Sc = J[1:, :18], J[1:, 18:18 + n_s], J[1:, -1:]
+    return Kx, Ks, Kc, Sx, Ss, Sc
 
 
 class Analysis:
@@ -531,7 +616,8 @@ class Analysis:
         self.loop_nl = {m: closed_loop(self.plant_nl, self.ctrl_nl[m], name=f"loop_{m}") for m in COMMANDS}
         self.glide = trim(0.0, cfg.delta_s, vehicle=self.vehicle, rho=cfg.rho)
         self.drop = redundant_reduced_equation(self.glide, self.vehicle)
-        xg = ned_to_hf(self.glide.state())
+        xg = np.concatenate([ned_to_hf(self.glide.state()),
+                             observer_guess(self.ctrl, self.glide.state(), 0.0, cfg.delta_s, cfg.rho)])
         # straight glide: r_cmd = 0, psi_cmd = 0 (heading 0), e_psi = 0
         self.ops = {}
         for m in COMMANDS:
@@ -542,8 +628,15 @@ class Analysis:
         self.turn = trim(cfg.turn_delta_a, cfg.delta_s, vehicle=self.vehicle, rho=cfg.rho)
         self.turn_error = None
         try:
-            guess = turn_guess(self.ctrl, self.vehicle, self.turn.r_p, cfg.delta_s, cfg.rho)
-            x, u = operating_point(self.loop_nl["yaw_rate"], ned_to_hf(guess.state()), self.turn.r_p, self.drop)
+            if self.ctrl.config.omega_d > 0.0:
+                # the observer integrates the model error away: in a steady turn r_p = r_cmd
+                # exactly, so the closed loop rests at the plant's own trim
+                guess = self.turn
+            else:
+                guess = turn_guess(self.ctrl, self.vehicle, self.turn.r_p, cfg.delta_s, cfg.rho)
+            xt = np.concatenate([ned_to_hf(guess.state()), observer_guess(self.ctrl, guess.state(), guess.delta_a,
+                                                                          cfg.delta_s, cfg.rho)])
+            x, u = operating_point(self.loop_nl["yaw_rate"], xt, self.turn.r_p, self.drop)
             self.ops["turn"] = _linearise(self.plant_nl, self.ctrl_nl["yaw_rate"], self.loop_nl["yaw_rate"], x, u)
         except ModelInputError as exc:
             self.turn_error = str(exc)
@@ -653,25 +746,33 @@ class Analysis:
                 "outer_stable": stable_o, "ok": ok}
 
     def sampled_loop(self, mode: str, h: float, coupling: str, output: str):
-        """The discretised loop: command -> output, as a discrete state-space system."""
+        """The discretised loop: command -> output, as a discrete state-space system. The
+        plant is discretised exactly (ZOH); the controller is its own sampled form
+        (`discrete_controller`), observer state included."""
         import control
         op = self.ops[mode]
+        cfg = self.config
         A, B = np.asarray(op.plant.A), np.asarray(op.plant.B)
-        N = A.shape[0]
-        Kx, Kc = op.gain[:N][None, :], op.gain[N:][:, None]
-        keep = _structural_keep(A, B, Kx, HF[output])
-        A, B, Kx = A[np.ix_(keep, keep)], B[keep], Kx[:, keep]
-        n = len(keep)
+        Kx, Ks, Kc, Sx, Ss, Sc = discrete_controller(self.ctrl, mode, op.x_op[:18], float(op.u_op[0]),
+                                                     op.delta_a, h, cfg.delta_s, cfg.rho)
+        keep = _structural_keep(A, B, np.vstack([Kx, Sx]), HF[output])
+        A, B, Kx, Sx = A[np.ix_(keep, keep)], B[keep], Kx[:, keep], Sx[:, keep]
+        n, m = len(keep), Ss.shape[0]
         d = control.c2d(control.ss(A, B, np.eye(n), np.zeros((n, 1))), h, method="zoh")
         Ad, Bd = np.asarray(d.A), np.asarray(d.B)
         c = np.zeros((1, n))
         c[0, keep.index(HF[output])] = 1.0
         if coupling == "gauss-seidel":
-            return control.ss(Ad + Bd @ Kx, Bd @ Kc, c, np.zeros((1, 1)), dt=h)
+            # state [x_k; s_(k-1)]: the command computed from x_k acts over [t_k, t_k+1]
+            Acl = np.block([[Ad + Bd @ Kx, Bd @ Ks], [Sx, Ss]])
+            Bcl = np.vstack([Bd @ Kc, Sc])
+            return control.ss(Acl, Bcl, np.hstack([c, np.zeros((1, m))]), np.zeros((1, 1)), dt=h)
         if coupling == "jacobi":
-            Aj = np.block([[Ad, Bd], [Kx, np.zeros((1, 1))]])
-            Bj = np.vstack([np.zeros((n, 1)), Kc])
-            return control.ss(Aj, Bj, np.hstack([c, np.zeros((1, 1))]), np.zeros((1, 1)), dt=h)
+            # state [x_k; s_(k-1); u_k]: the plant flies the previous step's command
+            Acl = np.block([[Ad, np.zeros((n, m)), Bd], [Sx, Ss, np.zeros((m, 1))],
+                            [Kx, Ks, np.zeros((1, 1))]])
+            Bcl = np.vstack([np.zeros((n, 1)), Sc, Kc])
+            return control.ss(Acl, Bcl, np.hstack([c, np.zeros((1, m + 1))]), np.zeros((1, 1)), dt=h)
         raise ModelInputError(f"coupling = {coupling!r}; expected 'gauss-seidel' or 'jacobi'")
 
     def sampled_closed_outer(self, h: float, coupling: str):
@@ -719,8 +820,8 @@ class Analysis:
         g = self.glide
         doc = {
             "vehicle": self.vehicle.name, "omega_r": self.config.ndi.omega_r,
-            "omega_psi": self.config.ndi.omega_psi, "tolerance": self.config.tolerance,
-            "mismatch": self.factor,
+            "omega_psi": self.config.ndi.omega_psi, "omega_d": self.config.ndi.omega_d,
+            "tolerance": self.config.tolerance, "mismatch": self.factor,
             "operating_points": {
                 "glide": {"alpha_p_deg": math.degrees(g.alpha_p), "gamma_deg": math.degrees(g.gamma),
                           "airspeed": g.airspeed, "delta_a": self.ops["yaw_rate"].delta_a},
@@ -766,13 +867,13 @@ def _structural_keep(A, B, K, out: int, rel: float = 1e-10) -> list:
             others = [j for j in keep if j != i]
             col = np.max(np.abs(A[others, i])) if others else 0.0
             row = max(np.max(np.abs(A[i, others])) if others else 0.0, float(np.max(np.abs(B[i]))))
-            if (col <= tol and abs(K[0, i]) <= tol) or row <= tol:
+            if (col <= tol and float(np.max(np.abs(K[:, i]))) <= tol) or row <= tol:
                 keep.remove(i)
                 changed = True
     return keep
 
 
-def _neutral_names(A, tol=STRUCTURAL_TOL) -> list:
+def _neutral_names(A, tol=STRUCTURAL_TOL, names=HF_STATES + (OBSERVER_STATE,)) -> list:
     """The states spanning the generalised null space of A (null(A^2): the payload spin is
     a Jordan pair), k = the number of eigenvalues below tol, named by a column-pivoted QR
     of its basis."""
@@ -784,7 +885,7 @@ def _neutral_names(A, tol=STRUCTURAL_TOL) -> list:
     _, _, Vt = np.linalg.svd(A @ A)
     basis = Vt[n - k:].T
     _, _, piv = qr(basis.T, pivoting=True)
-    return [HF_STATES[i] for i in sorted(piv[:k])]
+    return [names[i] for i in sorted(piv[:k])]
 
 
 def analyse(config: LinearConfig | None = None, robustness: bool = True) -> dict:
@@ -857,7 +958,9 @@ def report_text(doc: dict) -> str:
     mm = (f"onboard model mismatched: Cn_da and Cl_da x {doc['mismatch']:g}" if doc["mismatch"] not in (None, 1.0)
           else "onboard model = plant")
     L = [f"Linear analysis of the NDI loop, {doc['vehicle']}, omega_r = {doc['omega_r']:g}, "
-         f"omega_psi = {doc['omega_psi']:g} rad/s ({mm})",
+         f"omega_psi = {doc['omega_psi']:g} rad/s, "
+         + (f"disturbance observer omega_d = {doc['omega_d']:g} rad/s" if doc["omega_d"] > 0
+            else "no disturbance observer (the seed's law)") + f" ({mm})",
          f"  operating points: straight glide alpha_p {op['glide']['alpha_p_deg']:.2f} deg, "
          f"{op['glide']['airspeed']:.2f} m/s; steady turn r_cmd {op['turn']['r_cmd_deg_s']:.3f} deg/s "
          + (f"(delta_a {op['turn']['delta_a']:.4f}, r_p {op['turn']['r_p_deg_s']:.3f} deg/s)"
@@ -1020,7 +1123,8 @@ def _cmd_linear(args) -> int:
     vehicle = load_vehicle(args.vehicle) if args.vehicle else default_vehicle()
     if args.mismatch is not None and not (0.05 <= args.mismatch <= 20.0):
         raise ModelInputError(f"--mismatch = {args.mismatch}: expected a factor in [0.05, 20]")
-    cfg = LinearConfig(vehicle=vehicle, ndi=NDIConfig(omega_r=args.omega_r, omega_psi=args.omega_psi),
+    cfg = LinearConfig(vehicle=vehicle, ndi=NDIConfig(omega_r=args.omega_r, omega_psi=args.omega_psi,
+                                                      omega_d=args.omega_d),
                        mismatch=args.mismatch, rho=args.rho, delta_s=args.delta_s,
                        h_list=tuple(args.h) if args.h else DEFAULT_H)
     doc = analyse(cfg, robustness=not args.no_robustness)
@@ -1058,6 +1162,8 @@ def add_linear_subcommand(subparsers) -> None:
                         "(e.g. 0.8); the checks then apply to the mismatched loop")
     p.add_argument("--omega-r", type=positive_float, default=5.0, metavar="RAD_S", help="inner-loop gain (default 5)")
     p.add_argument("--omega-psi", type=positive_float, default=2.0, metavar="RAD_S", help="outer-loop gain (default 2)")
+    p.add_argument("--omega-d", type=float, default=NDIConfig.omega_d, metavar="RAD_S",
+                   help=f"disturbance-observer bandwidth (default {NDIConfig.omega_d:g}; 0: the seed's law)")
     p.add_argument("--delta-s", type=float, default=0.0, metavar="X", help="symmetric brake (default 0)")
     p.add_argument("--rho", type=positive_float, default=1.225, metavar="KG_M3", help="air density (default 1.225)")
     p.add_argument("--vehicle", default=None, metavar="FILE", help="vehicle file (TOML); default built-in")

@@ -39,6 +39,7 @@ def fly(plant_vehicle, controller, x0, t_end, *, wind=(0.0, 0.0, 0.0), rho=1.225
     psi_cmd, ...), or a constant dict.
     """
     params = model_params(plant_vehicle)
+    controller.reset_observer()          # a new flight: no history from an earlier one
     x = [float(v) for v in x0]
     n = int(round(t_end / h))
     ts, xs, das, sats, sings, phases = [0.0], [x], [], [], [], []

@@ -179,6 +179,7 @@ def test_mode_names_and_numbers():
     (dict(delta_a_max=0.0), "delta_a_max"), (dict(delta_a_max=0.3), "delta_a_max"),
     (dict(singular_threshold=0.0), "singular_threshold"), (dict(singular_threshold=1.0), "singular_threshold"),
     (dict(r_cmd_max=0.0), "r_cmd_max"),
+    (dict(omega_d=-1.0), "omega_d"), (dict(omega_d=float("nan")), "omega_d"), (dict(omega_d=1e4), "omega_d"),
 ])
 def test_out_of_range_gains_are_rejected(kwargs, match):
     with pytest.raises(ModelInputError, match=match):
@@ -206,20 +207,36 @@ def test_bad_inputs_give_clear_errors(ndi, x0):
         ndi.command(x0, 1.5, (0, 0, 0), 1.225, mode=2)
     with pytest.raises(ModelInputError, match="guidance"):
         ndi.command(x0, 0.0, (0, 0, 0), 1.225, mode=3)
+    with pytest.raises(ModelInputError, match="dt"):
+        ndi.command(x0, 0.0, (0, 0, 0), 1.225, mode=2, dt=-0.01)
 
 
 def test_controller_state_round_trips_through_json(vehicle, x0, ndi):
+    """The observer's memory is part of the state: a restored controller continues bit for bit."""
     c = NDIController(NDIConfig(), vehicle, b_nominal=ndi.b_nominal)
-    c.command(x0, 0.0, (0, 0, 0), 1.225, mode=2, psi_cmd=2.0)
+    x = x0.copy()
+    x[IDX["r_p"]] = 0.05
+    for _ in range(3):
+        c.command(x, 0.0, (0, 0, 0), 1.225, mode=2, psi_cmd=2.0, dt=0.01)
     s = json.loads(json.dumps(c.get_state()))
     c2 = NDIController(NDIConfig(), vehicle, b_nominal=ndi.b_nominal)
     c2.set_state(s)
     assert c2.get_state() == c.get_state()
     assert s["last_saturated"] is True and s["last_delta_a"] == 0.24
+    assert set(s["observer"]) == {"z", "a", "d_hat", "delta_a"}
+    x[IDX["r_p"]] = 0.06
+    a = c.command(x, 0.0, (0, 0, 0), 1.225, mode=1, r_cmd=0.01, dt=0.01)
+    b = c2.command(x, 0.0, (0, 0, 0), 1.225, mode=1, r_cmd=0.01, dt=0.01)
+    assert a == b and a.d_hat != 0.0
     for bad in ({}, {**s, "schema": "x"}, {**s, "last_delta_a": 0.5}, {**s, "last_singular": 1},
-                {k: v for k, v in s.items() if k != "guidance"}, {**s, "guidance": {"schema": "x"}}):
+                {k: v for k, v in s.items() if k != "guidance"}, {**s, "guidance": {"schema": "x"}},
+                {k: v for k, v in s.items() if k != "observer"}, {**s, "observer": {"z": 0.0}},
+                {**s, "observer": {**s["observer"], "d_hat": float("nan")}},
+                {**s, "observer": {**s["observer"], "delta_a": 0.3}}):
+        before = c2.get_state()
         with pytest.raises(ModelInputError):
             c2.set_state(bad)
+        assert c2.get_state() == before            # nothing changed
 
 
 def test_one_control_evaluation_costs_tens_of_microseconds(ndi, x0):
@@ -337,12 +354,12 @@ def test_large_heading_error_saturates_without_overshoot_blow_up(vehicle, ndi, x
 
 @pytest.mark.parametrize("scale", [0.8, 1.2])
 def test_twenty_percent_control_derivative_mismatch_stays_stable(vehicle, x0, scale):
-    """Onboard Cn_da, Cl_da scaled by 0.8 / 1.2, plant nominal. Without integral action the
-    inner loop keeps a steady yaw-rate error (the model's r0 is cancelled exactly, the
-    correction is scaled by b_true/b_onboard); with the effectiveness underestimated the loop
-    also excites the plant's lightly damped slow lateral mode (period about 8 s). The heading
-    loop still converges (straight flight needs r = 0). Figures printed; asserted: stability
-    (decaying oscillation, convergence) and bounded degradation."""
+    """Onboard Cn_da, Cl_da scaled by 0.8 / 1.2, plant nominal, with the disturbance observer
+    (default omega_d = 20 rad/s). The observer estimates the yaw acceleration the onboard
+    model misses and the inversion removes it: the yaw rate settles on the command (the
+    seed's law alone keeps a steady error of x1.93 / x0.65 here), within a faster (x 0.8)
+    or slower (x 1.2) first-order-like response. The heading loop converges. Figures
+    printed; asserted: stability (decaying oscillation, convergence) and bounded degradation."""
     c = NDIController(NDIConfig(), vehicle.scaled(Cn_da=scale, Cl_da=scale))
     r_cmd = 2.0 * DEG
     f = fly(vehicle, c, x0, 60.0, commands=dict(mode=1, r_cmd=r_cmd))
@@ -356,15 +373,47 @@ def test_twenty_percent_control_derivative_mismatch_stays_stable(vehicle, x0, sc
     psi = np.degrees(np.unwrap(g.col("psi_p")))
     s = fly(vehicle, c, x0, 30.0, commands=dict(mode=2, psi_cmd=5.0 * DEG))
     psi5 = np.degrees(s.col("psi_p"))
-    print(f"\nmismatch x{scale}: yaw-rate step settles at {final:.3f} r_cmd (nominal 1.000), 63 % of "
-          f"that after {tau:.3f} s (nominal 0.200 s), peak {y.max():.3f}, peak-to-peak {swing_early:.3f} "
-          f"(5-15 s) -> {swing_late:.3f} (50-60 s); 5 deg heading step peak {psi5.max():.3f} deg (ideal "
+    print(f"\nmismatch x{scale}: yaw-rate step settles at {final:.4f} r_cmd (nominal 1.000), 63 % of "
+          f"that after {tau:.3f} s (nominal 0.200 s), peak {y.max():.3f}, peak-to-peak {swing_early:.4f} "
+          f"(5-15 s) -> {swing_late:.2e} (50-60 s); 5 deg heading step peak {psi5.max():.3f} deg (ideal "
           f"cascade {ideal_cascade_step(s.t).max() * 5:.3f}), error at 30 s {psi5[-1] - 5:.4f} deg; "
           f"90 deg step overshoot {psi.max() - 90:.2f} deg, error at 40 s {psi[-1] - 90:.4f} deg")
-    assert swing_late < 0.5 * swing_early + 1e-3 and swing_late < 0.1 * final   # decaying: stable
-    assert 0.3 < final < 4.0
-    assert psi.max() - 90.0 < 5.0 and abs(psi[-1] - 90.0) < 0.1
-    assert psi5.max() - 5.0 < 2.0 and abs(psi5[-1] - 5.0) < 0.1
+    assert swing_late < 0.5 * swing_early + 1e-6 and swing_late < 1e-3     # decaying: stable
+    assert final == pytest.approx(1.0, abs=0.005)
+    assert 0.1 < tau < 0.35
+    assert psi.max() - 90.0 < 2.0 and abs(psi[-1] - 90.0) < 0.05
+    assert psi5.max() - 5.0 < 0.5 and abs(psi5[-1] - 5.0) < 0.05
+
+
+def test_the_observer_removes_the_seed_laws_limit_cycle(vehicle, x0):
+    """Onboard Cn_da, Cl_da x 0.8, yaw-rate hold in the glide after a brief 5 deg/s command:
+    the seed's law (omega_d = 0) falls into a sustained limit cycle (the exact r0 cancellation
+    with a too large correction destabilises the lateral mode near 0.62 rad/s, limited by
+    the |delta_a| kink), the observer damps it out."""
+    onboard = vehicle.scaled(Cn_da=0.8, Cl_da=0.8)
+    swings = {}
+    for wd in (0.0, 20.0):
+        c = NDIController(NDIConfig(omega_d=wd), onboard)
+        f = fly(vehicle, c, x0, 200.0, commands=lambda t, x: dict(mode=1, r_cmd=5.0 * DEG if t < 5.0 else 0.0))
+        late = f.t >= 150.0
+        swings[wd] = (float(np.ptp(f.delta_a[late])), float(np.ptp(f.col("r_p")[late])))
+    print(f"\nx0.8 glide hold, delta_a / r_p peak-to-peak over 150-200 s: seed's law {swings[0.0][0]:.3f} / "
+          f"{math.degrees(swings[0.0][1]):.2f} deg/s, with the observer {swings[20.0][0]:.1e} / "
+          f"{math.degrees(swings[20.0][1]):.1e} deg/s")
+    assert swings[0.0][0] > 0.1                      # the limit cycle of the seed's law
+    assert swings[20.0][0] < 1e-6 and swings[20.0][1] < 1e-6
+
+
+def test_the_observer_is_invisible_with_an_exact_onboard_model(vehicle, x0, ndi):
+    """With the plant's own model onboard the observer sees no disturbance: the yaw-rate step
+    and the heading step equal the seed's law's within 2e-3 of the step (the trapezoidal
+    prediction over a step errs by O(h^3))."""
+    seed = NDIController(NDIConfig(omega_d=0.0), vehicle, b_nominal=ndi.b_nominal)
+    for cmd, col in ((dict(mode=1, r_cmd=2.0 * DEG), "r_p"), (dict(mode=2, psi_cmd=5.0 * DEG), "psi_p")):
+        a = fly(vehicle, ndi, x0, 5.0, commands=cmd)
+        b = fly(vehicle, seed, x0, 5.0, commands=cmd)
+        step = cmd.get("r_cmd", cmd.get("psi_cmd"))
+        assert np.max(np.abs(a.col(col) - b.col(col))) < 2e-3 * step
 
 
 # ----- plant-side brake actuator ----------------------------------------------------------

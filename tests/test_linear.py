@@ -24,6 +24,7 @@ import pytest
 from parafoil_cosim.models.dynamics import model_params, rhs_jacobian
 from parafoil_cosim.models.trim import reduced_jacobian, reduced_rhs, trim
 from parafoil_cosim.models.vehicle import default_vehicle
+from parafoil_cosim.models.controller import NDIConfig
 from parafoil_cosim.orchestration.linear import (HF, Analysis, LinearConfig, add_linear_subcommand,
                                                  dt_bandwidth, hf_to_ned, ideal_loops, margins,
                                                  ned_to_hf, plant_system, predicted_step,
@@ -117,7 +118,7 @@ def test_linearised_closed_loop_equals_complex_step_jacobian_closed_with_the_gai
     the controller gain. The longitudinal rows of B are zero there (the describing-function
     linearisation of |delta_a| at 0; the complex step takes the right-hand derivative)."""
     op = nominal.ops["yaw_rate"]
-    xn = np.array(hf_to_ned(op.x_op))
+    xn = np.array(hf_to_ned(op.x_op[:18]))
     u = [op.delta_a, 0.0, 0.0, 0.0, 0.0, 1.225]
     P = model_params(default_vehicle())
     Jx = rhs_jacobian(0.0, xn, u, P, "x")
@@ -133,7 +134,10 @@ def test_linearised_closed_loop_equals_complex_step_jacobian_closed_with_the_gai
     B_plant[longitudinal] = 0.0
     assert np.allclose(np.asarray(op.plant.A), A_plant, atol=1e-6 * np.max(np.abs(A_plant)))
     assert np.allclose(np.asarray(op.plant.B), B_plant, atol=1e-6 * np.max(np.abs(B_plant)))
-    A_cl = A_plant + B_plant @ op.gain[:18][None, :]
+    K = op.controller              # with the disturbance observer: one state, z_obs
+    assert K.nstates == 1
+    A_cl = np.block([[A_plant + B_plant @ op.gain[:18][None, :], B_plant @ np.asarray(K.C)],
+                     [np.asarray(K.B)[:, :18], np.asarray(K.A)]])
     assert np.allclose(np.asarray(op.closed.A), A_cl, atol=1e-6 * np.max(np.abs(A_cl)))
 
 
@@ -142,7 +146,8 @@ def test_operating_points_are_the_trims(nominal):
     model, the plant's delta_a = 0.05 turn commanded at its own yaw rate."""
     g = nominal.ops["yaw_rate"]
     assert abs(g.delta_a) < 1e-12
-    assert np.allclose(g.x_op[4:], nominal.glide.z, atol=1e-8)
+    assert np.allclose(g.x_op[4:18], nominal.glide.z, atol=1e-8)
+    assert g.x_op[18] == pytest.approx(0.0, abs=1e-10)      # the observer: z_obs = r_p, no disturbance
     t = nominal.ops["turn"]
     assert t.delta_a == pytest.approx(0.05, abs=1e-9)
     assert t.x_op[HF["r_p"]] == pytest.approx(nominal.turn.r_p, abs=1e-10)
@@ -187,7 +192,9 @@ def test_outer_crossover_within_10_percent_of_the_ideal_cascade(report):
 def test_zero_dynamics_stable_and_structural_modes_listed_apart(report):
     z = report["zero_dynamics"]
     assert z["stable"] and z["max_real"] < -0.1
-    assert len(z["modes"]) == 11
+    # 11 modes of the plant's zero dynamics and the disturbance observer's, at -omega_d
+    assert len(z["modes"]) == 12
+    assert min(p[0] for p in z["modes"]) == pytest.approx(-20.0, abs=1e-6)
     assert z["loop_poles"] == [pytest.approx([-5.0, 0.0], abs=1e-6)]
     s = z["structural"]
     assert s["count"] == 6
@@ -199,13 +206,13 @@ def test_zero_dynamics_stable_and_structural_modes_listed_apart(report):
 # ----- sampled data -------------------------------------------------------------------------
 
 def test_sampled_data_gives_a_concrete_largest_step(report):
-    """Gauss-Seidel (zero-order hold) tolerates a larger step than Jacobi (one step of delay);
-    both limits are set by the inner bandwidth, and the product's default h = 0.01 s passes."""
+    """Both couplings tolerate about 0.04 s, limited by the inner bandwidth (Gauss-Seidel's
+    falls with h, Jacobi's rises: its step of delay acts like a phase lead on the observer's
+    estimate); the product's default h = 0.01 s passes."""
     lh = report["sampled_largest_h"]
     gs, jc = lh["gauss-seidel"]["h"], lh["jacobi"]["h"]
-    assert 0.025 < gs < 0.045
-    assert 0.008 < jc < 0.016
-    assert jc < gs
+    assert 0.03 < gs < 0.045
+    assert 0.03 < jc < 0.045
     assert "inner bandwidth" in lh["gauss-seidel"]["limited_by"]
     at = lh["gauss-seidel"]["at_limit"]
     assert at["inner_bandwidth"] / 4.988 == pytest.approx(0.90, abs=0.002)
@@ -215,6 +222,15 @@ def test_sampled_data_gives_a_concrete_largest_step(report):
     first = report["sampled"][0]
     assert first["h"] == 0.002 and first["inner_bandwidth"] == pytest.approx(4.988, rel=0.01)
     assert first["outer_crossover"] == pytest.approx(1.873, rel=0.01)
+
+
+def test_the_seeds_static_law_tolerates_less_sampling_delay():
+    """Without the observer (omega_d = 0, the seed's law) Jacobi's step of delay limits the
+    loop to about 0.011 s; Gauss-Seidel still reaches about 0.033 s."""
+    a = Analysis(LinearConfig(ndi=NDIConfig(omega_d=0.0)))
+    gs, jc = a.largest_h("gauss-seidel")["h"], a.largest_h("jacobi")["h"]
+    assert 0.025 < gs < 0.045
+    assert 0.008 < jc < 0.016
 
 
 @pytest.mark.parametrize("h", [0.01, 0.05])
@@ -236,21 +252,27 @@ def test_sampled_model_predicts_the_nonlinear_sampled_loop(nominal, h):
 
 @pytest.fixture(scope="module")
 def mismatched():
-    return {f: Analysis(LinearConfig(), factor=f) for f in (0.8, 1.2)}
+    """Onboard Cn_da and Cl_da x 0.8 and x 1.2: with the seed's static law and with the
+    disturbance observer (the default)."""
+    seed = LinearConfig(ndi=NDIConfig(omega_d=0.0))
+    return {(f, obs): Analysis(LinearConfig() if obs else seed, factor=f)
+            for f in (0.8, 1.2) for obs in (False, True)}
 
 
-def test_mismatched_onboard_model_degrades_the_loop(mismatched):
-    """Onboard Cn_da and Cl_da x 1.2 (effectiveness overestimated): the yaw-rate loop keeps
-    only 65 % of the command at DC and fails the bandwidth check; x 0.8 (underestimated):
-    a slow lateral oscillation of the loop goes unstable and the steady turn of the
-    nominal check has no equilibrium on its branch. The heading loop stays stable in both
-    (its integrator removes the steady error) but its crossover moves by 25-45 %."""
-    hi = mismatched[1.2].report(sampled=False)
+def test_the_seeds_law_is_not_robust_to_a_twenty_percent_mismatch(mismatched):
+    """The seed's law, onboard Cn_da and Cl_da x 1.2 (effectiveness overestimated): the
+    yaw-rate loop keeps only 65 % of the command at DC and fails the bandwidth check; x 0.8
+    (underestimated): a slow lateral oscillation of the loop goes unstable (the exact r0
+    cancellation with too large a correction turns a quarter of the natural yaw dynamics
+    around) and the steady turn has no equilibrium on its branch. The heading loop stays
+    stable in both (its integrator removes the steady error) but its crossover moves by
+    25-45 %."""
+    hi = mismatched[1.2, False].report(sampled=False)
     assert not hi["inner"]["ok"] and hi["inner"]["stable"]
     assert hi["inner"]["dc_gain"] == pytest.approx(0.651, abs=0.005)
     assert hi["outer"]["stable"] and hi["outer"]["closed_loop_dc_gain"] == pytest.approx(1.0, abs=1e-6)
     assert hi["outer"]["relative_error"] < -0.2
-    lo = mismatched[0.8].report(sampled=False)
+    lo = mismatched[0.8, False].report(sampled=False)
     assert not lo["inner"]["stable"]
     unstable = [p for p in lo["inner"]["poles"] if p[0] > 0]
     assert len(unstable) == 2 and abs(unstable[0][1]) == pytest.approx(0.62, abs=0.01)
@@ -259,21 +281,41 @@ def test_mismatched_onboard_model_degrades_the_loop(mismatched):
     assert not lo["ok"] and not hi["ok"]
 
 
-def test_mismatch_degradation_confirmed_by_nonlinear_simulation(mismatched):
-    """x 1.2: the simulated r_p settles at the linear DC gain; x 0.8: a small command step
-    excites the oscillation the linear loop predicts (period 2 pi / 0.62 s), growing."""
+def test_with_the_observer_a_twenty_percent_mismatch_stays_stable(mismatched):
+    """With the disturbance observer (omega_d = 20 rad/s) both mismatches leave every loop
+    stable, the yaw rate exact at DC (the observer integrates the model error away) and
+    the bandwidths near design: inner +11 % (x 0.8) / -9 % (x 1.2), heading crossover
+    within 2 %, zero dynamics as damped as with the exact model."""
+    for f, bw_err in ((0.8, 0.112), (1.2, -0.091)):
+        r = mismatched[f, True].report(sampled=False)
+        for key in ("inner", "inner_turn"):
+            assert r[key]["stable"] and r[key]["dc_gain"] == pytest.approx(1.0, abs=1e-6)
+        assert r["inner"]["relative_error"] == pytest.approx(bw_err, abs=0.005)
+        assert r["outer"]["stable"] and r["outer"]["ok"] and abs(r["outer"]["relative_error"]) < 0.02
+        assert r["outer"]["closed_loop_dc_gain"] == pytest.approx(1.0, abs=1e-6)
+        assert r["zero_dynamics"]["stable"] and r["zero_dynamics"]["max_real"] < -0.1
+
+
+def test_mismatch_behaviour_confirmed_by_nonlinear_simulation(mismatched):
+    """Seed's law: x 1.2 settles at the linear DC gain, x 0.8 a small command step excites the
+    predicted oscillation (period 2 pi / 0.62 s), growing. Observer: the same x 0.8 flight
+    settles on the command, the oscillation dying out."""
     v = default_vehicle()
-    a = mismatched[1.2]
+    a = mismatched[1.2, False]
     step = D(0.5)
     f = fly(v, a.ctrl, a.glide.state(), 40.0, h=0.01, commands={"mode": 1, "r_cmd": step})
     assert f.col("r_p")[-1] / step == pytest.approx(a.inner_report()["dc_gain"], rel=0.01)
-    b = mismatched[0.8]
     step = D(0.05)
-    f = fly(v, b.ctrl, b.glide.state(), 80.0, h=0.01, commands={"mode": 1, "r_cmd": step})
-    y = f.col("r_p") / step - b.inner_report()["dc_gain"]
-    # peak-to-peak swing over the first and the last 20 s
-    first, last = y[(f.t > 10) & (f.t < 30)], y[f.t > 60]
-    assert np.ptp(last) > 3.0 * np.ptp(first)
+    for obs in (False, True):
+        b = mismatched[0.8, obs]
+        f = fly(v, b.ctrl, b.glide.state(), 80.0, h=0.01, commands={"mode": 1, "r_cmd": step})
+        y = f.col("r_p") / step - (1.0 if obs else b.inner_report()["dc_gain"])
+        # peak-to-peak swing over the first and the last 20 s
+        first, last = y[(f.t > 10) & (f.t < 30)], y[f.t > 60]
+        if obs:
+            assert np.ptp(last) < 0.01 * np.ptp(first) and abs(y[-1]) < 1e-3
+        else:
+            assert np.ptp(last) > 3.0 * np.ptp(first)
 
 
 # ----- FMU co-simulation against the linear analysis -------------------------------------------
@@ -360,8 +402,13 @@ def test_cli_json_report_and_plots(tmp_path, capsys):
 
 
 def test_cli_exit_status_fails_with_a_mismatched_onboard_model(tmp_path, capsys):
-    args = _parse(["linear", "--mismatch", "1.2", "--h", "0.01", "--out", str(tmp_path), "--no-plots"])
+    """The seed's law (--omega-d 0) fails with the 1.2 mismatch; the default observer passes."""
+    args = _parse(["linear", "--mismatch", "1.2", "--omega-d", "0", "--h", "0.01", "--out", str(tmp_path),
+                   "--no-plots"])
     assert args.func(args) == 1
     out = capsys.readouterr().out
     assert "inner loop r_cmd -> r_p (glide)   [FAIL]" in out
     assert "Cn_da and Cl_da x 1.2" in out
+    args = _parse(["linear", "--mismatch", "1.2", "--h", "0.01", "--out", str(tmp_path), "--no-plots"])
+    assert args.func(args) == 0
+    assert "inner loop r_cmd -> r_p (glide)   [PASS]" in capsys.readouterr().out

@@ -8,6 +8,7 @@ import argparse
 import statistics
 import time
 
+from parafoil_cosim.models import dynamics
 from parafoil_cosim.models.dynamics import model_params, rhs_tuple
 from parafoil_cosim.models.integrators import integrate_step
 from parafoil_cosim.models.trim import trim
@@ -31,6 +32,14 @@ def main():
             rhs_tuple(0.0, x0, u, params)
         samples.append((time.perf_counter() - t0) / n * 1e6)
     rhs_us = statistics.median(samples)
+    plain = dynamics._load_core("float")          # the same source, not compiled
+    samples = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(n // 10):
+            plain.rhs(0.0, x0, u, params)
+        samples.append((time.perf_counter() - t0) / (n // 10) * 1e6)
+    plain_us = statistics.median(samples)
 
     T, h = 150.0, 0.01
     steps = int(round(T / h))
@@ -42,7 +51,9 @@ def main():
             x = integrate_step(x, u, params, k * h, h)
         walls.append(time.perf_counter() - t0)
     wall = min(walls)   # the least disturbed run: this machine is shared and noisy
-    print(f"right-hand side, one evaluation: {rhs_us:.2f} us (median of 5 x {n})")
+    core = "compiled core" if dynamics.COMPILED else "plain Python (not compiled!)"
+    print(f"right-hand side, one evaluation: {rhs_us:.2f} us ({core}, median of 5 x {n}); "
+          f"plain-Python source {plain_us:.2f} us: {plain_us / rhs_us:.1f}x")
     print(f"150 s open-loop flight, RK4 at 100 Hz ({4 * steps} evaluations): {wall:.3f} s wall "
           f"(best of {args.repeat}), {T / wall:.0f}x faster than real time "
           f"({wall / (4 * steps) * 1e6:.2f} us per evaluation incl. integrator); target >= 200x")

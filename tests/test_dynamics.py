@@ -175,8 +175,13 @@ def test_compiled_core_is_the_python_source(params, glide):
 
 def test_installed_core_is_compiled_where_a_compiler_exists():
     """A broken build configuration would silently cost a factor of ~15 in speed."""
+    import os
     import shutil
     import sysconfig
+    if os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") in ("1", "true", "yes"):
+        # set at install time (and here): the switch must have worked
+        assert not dyn.COMPILED, "PARAFOIL_COSIM_PURE_PYTHON=1 is set but the installed core is compiled"
+        return
     cc = (sysconfig.get_config_var("CC") or "cc").split()[0]
     if shutil.which(cc) and sysconfig.get_paths().get("include") and \
             Path(sysconfig.get_paths()["include"], "Python.h").exists():

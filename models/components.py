@@ -423,7 +423,7 @@ def _controller_variables():
             description="inner (yaw-rate) loop bandwidth"),
         Var("omega_psi", "parameter", start=2.0, unit="rad/s", min=1e-3, max=1e3,
             description="outer (heading) loop bandwidth, below omega_r"),
-        Var("omega_d", "parameter", start=20.0, unit="rad/s", min=0.0, max=1e3,
+        Var("omega_d", "parameter", start=40.0, unit="rad/s", min=0.0, max=1e3,
             description="bandwidth of the yaw-acceleration disturbance observer that makes the inner "
                         "loop robust to onboard-model errors; 0: the seed's law exactly"),
         Var("delta_a_max", "parameter", start=DELTA_A_MAX, unit="1", min=1e-3, max=DELTA_A_MAX,

@@ -65,7 +65,7 @@ the correction, i.e. a quarter of its own yaw dynamics turned around: the latera
 near 0.62 rad/s goes unstable and the glide falls into a limit cycle (delta_a +-0.14); x
 1.2 leaves a steady yaw-rate error (65 % of the command). The controller therefore
 estimates what its model misses, per unit of yaw acceleration, with a first-order
-disturbance observer (omega_d, default 20 rad/s = 4 omega_r; 0 = the seed's law exactly):
+disturbance observer (omega_d, default 40 rad/s = 8 omega_r; 0 = the seed's law exactly):
 
     z' = r_p_dot_model(x, delta_a) + d_hat,   d_hat = omega_d (r_p - z),
 
@@ -178,7 +178,7 @@ class NDIConfig:
     delta_a_max: float = DELTA_A_MAX
     singular_threshold: float = 0.01
     r_cmd_max: float = math.inf
-    omega_d: float = 20.0
+    omega_d: float = 40.0
 
     def __post_init__(self):
         w_r = require_finite("omega_r", self.omega_r)

@@ -355,7 +355,7 @@ def test_large_heading_error_saturates_without_overshoot_blow_up(vehicle, ndi, x
 @pytest.mark.parametrize("scale", [0.8, 1.2])
 def test_twenty_percent_control_derivative_mismatch_stays_stable(vehicle, x0, scale):
     """Onboard Cn_da, Cl_da scaled by 0.8 / 1.2, plant nominal, with the disturbance observer
-    (default omega_d = 20 rad/s). The observer estimates the yaw acceleration the onboard
+    (default omega_d = 40 rad/s). The observer estimates the yaw acceleration the onboard
     model misses and the inversion removes it: the yaw rate settles on the command (the
     seed's law alone keeps a steady error of x1.93 / x0.65 here), within a faster (x 0.8)
     or slower (x 1.2) first-order-like response. The heading loop converges. Figures
@@ -392,16 +392,17 @@ def test_the_observer_removes_the_seed_laws_limit_cycle(vehicle, x0):
     the |delta_a| kink), the observer damps it out."""
     onboard = vehicle.scaled(Cn_da=0.8, Cl_da=0.8)
     swings = {}
-    for wd in (0.0, 20.0):
+    default = NDIConfig().omega_d
+    for wd in (0.0, default):
         c = NDIController(NDIConfig(omega_d=wd), onboard)
         f = fly(vehicle, c, x0, 200.0, commands=lambda t, x: dict(mode=1, r_cmd=5.0 * DEG if t < 5.0 else 0.0))
         late = f.t >= 150.0
         swings[wd] = (float(np.ptp(f.delta_a[late])), float(np.ptp(f.col("r_p")[late])))
     print(f"\nx0.8 glide hold, delta_a / r_p peak-to-peak over 150-200 s: seed's law {swings[0.0][0]:.3f} / "
-          f"{math.degrees(swings[0.0][1]):.2f} deg/s, with the observer {swings[20.0][0]:.1e} / "
-          f"{math.degrees(swings[20.0][1]):.1e} deg/s")
+          f"{math.degrees(swings[0.0][1]):.2f} deg/s, with the observer {swings[default][0]:.1e} / "
+          f"{math.degrees(swings[default][1]):.1e} deg/s")
     assert swings[0.0][0] > 0.1                      # the limit cycle of the seed's law
-    assert swings[20.0][0] < 1e-6 and swings[20.0][1] < 1e-6
+    assert swings[default][0] < 1e-6 and swings[default][1] < 1e-6
 
 
 def test_the_observer_is_invisible_with_an_exact_onboard_model(vehicle, x0, ndi):

@@ -194,7 +194,7 @@ def test_zero_dynamics_stable_and_structural_modes_listed_apart(report):
     assert z["stable"] and z["max_real"] < -0.1
     # 11 modes of the plant's zero dynamics and the disturbance observer's, at -omega_d
     assert len(z["modes"]) == 12
-    assert min(p[0] for p in z["modes"]) == pytest.approx(-20.0, abs=1e-6)
+    assert min(p[0] for p in z["modes"]) == pytest.approx(-NDIConfig().omega_d, abs=1e-6)
     assert z["loop_poles"] == [pytest.approx([-5.0, 0.0], abs=1e-6)]
     s = z["structural"]
     assert s["count"] == 6
@@ -206,13 +206,13 @@ def test_zero_dynamics_stable_and_structural_modes_listed_apart(report):
 # ----- sampled data -------------------------------------------------------------------------
 
 def test_sampled_data_gives_a_concrete_largest_step(report):
-    """Both couplings tolerate about 0.04 s, limited by the inner bandwidth (Gauss-Seidel's
-    falls with h, Jacobi's rises: its step of delay acts like a phase lead on the observer's
-    estimate); the product's default h = 0.01 s passes."""
+    """Gauss-Seidel tolerates about 0.04 s, Jacobi about 0.05 s, both limited by the inner
+    bandwidth (Gauss-Seidel's falls with h, Jacobi's rises: the observer takes its step of
+    delay for a model error and compensates it); the product's default h = 0.01 s passes."""
     lh = report["sampled_largest_h"]
     gs, jc = lh["gauss-seidel"]["h"], lh["jacobi"]["h"]
     assert 0.03 < gs < 0.045
-    assert 0.03 < jc < 0.045
+    assert 0.04 < jc < 0.06
     assert "inner bandwidth" in lh["gauss-seidel"]["limited_by"]
     at = lh["gauss-seidel"]["at_limit"]
     assert at["inner_bandwidth"] / 4.988 == pytest.approx(0.90, abs=0.002)
@@ -282,18 +282,19 @@ def test_the_seeds_law_is_not_robust_to_a_twenty_percent_mismatch(mismatched):
 
 
 def test_with_the_observer_a_twenty_percent_mismatch_stays_stable(mismatched):
-    """With the disturbance observer (omega_d = 20 rad/s) both mismatches leave every loop
+    """With the disturbance observer (omega_d = 40 rad/s) both mismatches leave every loop
     stable, the yaw rate exact at DC (the observer integrates the model error away) and
-    the bandwidths near design: inner +11 % (x 0.8) / -9 % (x 1.2), heading crossover
-    within 2 %, zero dynamics as damped as with the exact model."""
-    for f, bw_err in ((0.8, 0.112), (1.2, -0.091)):
+    every design check passed: inner bandwidth +4.3 % (x 0.8) / -4.1 % (x 1.2), heading
+    crossover within 1 %, zero dynamics as damped as with the exact model."""
+    for f, bw_err in ((0.8, 0.043), (1.2, -0.041)):
         r = mismatched[f, True].report(sampled=False)
         for key in ("inner", "inner_turn"):
             assert r[key]["stable"] and r[key]["dc_gain"] == pytest.approx(1.0, abs=1e-6)
         assert r["inner"]["relative_error"] == pytest.approx(bw_err, abs=0.005)
-        assert r["outer"]["stable"] and r["outer"]["ok"] and abs(r["outer"]["relative_error"]) < 0.02
+        assert r["outer"]["stable"] and r["outer"]["ok"] and abs(r["outer"]["relative_error"]) < 0.01
         assert r["outer"]["closed_loop_dc_gain"] == pytest.approx(1.0, abs=1e-6)
         assert r["zero_dynamics"]["stable"] and r["zero_dynamics"]["max_real"] < -0.1
+        assert r["ok"]
 
 
 def test_mismatch_behaviour_confirmed_by_nonlinear_simulation(mismatched):

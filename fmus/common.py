@@ -268,6 +268,7 @@ class AdapterBase(Fmi2Slave):
     _REAL_VRS: ClassVar[frozenset]
     _LAZY_VRS: ClassVar[frozenset]
     _STEP_SETTABLE: ClassVar[dict[str, frozenset]]
+    _cv = None        # a component adapter's component values (set_real mirrors inputs there)
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -491,9 +492,17 @@ class AdapterBase(Fmi2Slave):
         if self._mode is STEPPING:
             try:
                 if self._STEP_SETTABLE[REAL].issuperset(vrs):
-                    store = self._values
-                    for i, value in zip(vrs, values):
-                        store[i] = value
+                    # the hot path of a master: no per-value checks (the step checks its
+                    # inputs); a component adapter mirrors the values into its component
+                    store, cv = self._values, self._cv
+                    if cv is None:
+                        for i, value in zip(vrs, values):
+                            store[i] = value
+                    else:
+                        names = self._NAMES
+                        for i, value in zip(vrs, values):
+                            store[i] = value
+                            cv[names[i]] = value
                     self._lazy_dirty = True
                     return
             except TypeError:
@@ -875,7 +884,6 @@ class ComponentAdapter(AdapterBase):
     _OUT_RUNS: ClassVar[tuple]
     _LAZY_PAIRS: ClassVar[tuple]
     _FIXED: ClassVar[tuple]
-    _REAL_SETTABLE: ClassVar[frozenset]
 
     def __init_subclass__(cls, **kwargs):
         comp = cls.__dict__.get("COMPONENT")
@@ -898,7 +906,6 @@ class ComponentAdapter(AdapterBase):
         cls._OUT_RUNS = _runs([(i, v.name) for i, v in enumerate(spec) if v.causality == "output" and not v.lazy])
         cls._LAZY_PAIRS = tuple((i, v.name) for i, v in enumerate(spec) if v.lazy)
         cls._FIXED = tuple(i for i, v in enumerate(spec) if v.causality == "parameter" and v.variability == "fixed")
-        cls._REAL_SETTABLE = cls._STEP_SETTABLE[REAL]
         if cls._LAZY_PAIRS and not callable(getattr(comp, "derived", None)):
             raise ValueError(f"{cls.__name__}: lazy outputs need {comp.__name__}.derived()")
 
@@ -978,23 +985,6 @@ class ComponentAdapter(AdapterBase):
         if self._cv is not None:
             self._cv[self._NAMES[i]] = value
 
-    def set_real(self, vrs, values):
-        if self._mode is STEPPING:
-            try:
-                if self._REAL_SETTABLE.issuperset(vrs):
-                    store, cv, names = self._values, self._cv, self._NAMES
-                    if cv is not None:
-                        for i, value in zip(vrs, values):
-                            store[i] = value
-                            cv[names[i]] = value
-                    else:
-                        for i, value in zip(vrs, values):
-                            store[i] = value
-                    self._lazy_dirty = True
-                    return
-            except TypeError:
-                pass
-        self._set_checked(vrs, values, REAL)
 
     # ---- FMU state ----------------------------------------------------------------------
     def internal_state(self) -> dict:

@@ -305,6 +305,7 @@ class ControlOutput(NamedTuple):
 
 
 STATE_SCHEMA = "ndi_controller/2"
+_OBSERVER_KEYS = ("z", "a", "d_hat", "delta_a")     # the observer's memory after a call
 
 
 def observer_gain(omega_d: float, dt: float) -> float:
@@ -394,13 +395,11 @@ class NDIController:
             # advance the observer over the last interval (delta_a_prev held; trapezoidal in
             # the model's yaw acceleration along the path), then the estimate at this state
             z0, a0, d0, da0 = observer
-            a1 = ya.r0 + ya.r_odd * da0 + ya.r_even * abs(da0)
-            z = z0 + dt * (0.5 * (a0 + a1) + d0)
+            z = z0 + dt * (0.5 * (a0 + ya.at(da0)) + d0)
             d_hat = observer_gain(cfg.omega_d, dt) * (r_p - z)
         out = self._inverted(rd - d_hat, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat)
         if cfg.omega_d > 0.0 and not out.singular:
-            a = ya.r0 + ya.r_odd * out.delta_a + ya.r_even * abs(out.delta_a)
-            return out, (z, a, d_hat, out.delta_a)
+            return out, (z, ya.at(out.delta_a), d_hat, out.delta_a)
         return out, None     # no model to compare with: the observer restarts when it is back
 
     def evaluate_continuous(self, x, delta_s: float, wind_ned, rho: float, z: float, *,
@@ -416,8 +415,17 @@ class NDIController:
                                                              r_cmd_dot, 0.0)
         d_hat = self.config.omega_d * (x[_I_R] - float(z))
         out = self._inverted(rd - d_hat, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat)
-        z_dot = ya.r0 + ya.r_odd * out.delta_a + ya.r_even * abs(out.delta_a) + d_hat
-        return out, z_dot
+        return out, ya.at(out.delta_a) + d_hat
+
+    def observer_at_rest(self, x, delta_s: float, wind_ned, rho: float, delta_a: float,
+                         dt: float = 0.0) -> tuple[float, float]:
+        """(z, a) of the observer at rest at an equilibrium of the loop flown with delta_a:
+        z_dot = 0 needs d_hat = -a, a = r_p_dot_model(x, delta_a), so z = r_p + a / L with
+        L = `observer_gain`(omega_d, dt) (dt = 0: the continuous observer)."""
+        x = _check_state_fast(x)
+        ya = yaw_acceleration_affine(x, _plant_inputs(delta_s, wind_ned, rho), self.params)
+        a = ya.at(delta_a)
+        return x[_I_R] + a / observer_gain(self.config.omega_d, dt), a
 
     def _law(self, x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd, r_cmd_dot, dt):
         """Desired yaw acceleration (eq. 23, with eq. 28-29 in modes 2-3) and the affine terms."""
@@ -455,7 +463,7 @@ class NDIController:
     def get_state(self) -> dict:
         """JSON-serialisable state: observer, last output and the guidance's state (None without one)."""
         da, sat, sing = self._last
-        obs = None if self._obs is None else dict(zip(("z", "a", "d_hat", "delta_a"), map(float, self._obs)))
+        obs = None if self._obs is None else dict(zip(_OBSERVER_KEYS, map(float, self._obs)))
         return {"schema": STATE_SCHEMA, "last_delta_a": float(da), "last_saturated": bool(sat),
                 "last_singular": bool(sing), "observer": obs,
                 "guidance": self.guidance.get_state() if self.guidance is not None else None}
@@ -478,10 +486,10 @@ class NDIController:
         o = state["observer"]
         obs = None
         if o is not None:
-            if not isinstance(o, Mapping) or set(o) != {"z", "a", "d_hat", "delta_a"}:
+            if not isinstance(o, Mapping) or set(o) != set(_OBSERVER_KEYS):
                 raise ModelInputError("controller state: observer must be null or a mapping with keys "
-                                      "z, a, d_hat, delta_a")
-            obs = tuple(require_finite(f"controller state observer {k}", o[k]) for k in ("z", "a", "d_hat"))
+                                      + ", ".join(_OBSERVER_KEYS))
+            obs = tuple(require_finite(f"controller state observer {k}", o[k]) for k in _OBSERVER_KEYS[:3])
             obs += (require_range("controller state observer delta_a", o["delta_a"],
                                   -self.config.delta_a_max, self.config.delta_a_max),)
         g = state["guidance"]

@@ -223,6 +223,10 @@ class YawAffine(NamedTuple):
     r_odd: float
     r_even: float
 
+    def at(self, delta_a: float) -> float:
+        """r_p_dot at this state with the brake delta_a [rad/s^2]."""
+        return self.r0 + self.r_odd * delta_a + self.r_even * abs(delta_a)
+
 
 def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     """The canopy yaw acceleration as an affine function of delta_a (u[0] is ignored).

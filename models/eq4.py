@@ -309,7 +309,6 @@ def evaluate(x, u, packed, what):
     B10 = MAy - (rp * hx - pp * hz) - tau * p23
     B11 = MAz - (pp * hy - qp * hx) - tau * p33
 
-
     if what != MATRICES:
         # ---- eq. 4 by block elimination (see the module docstring) -------------------------
         # inverse of I' (canopy inertia with included air and apparent inertia)

@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import finite_float
+from .plots import save_figure
 from ..models.dynamics import model_params, solve_system
 from ..models.errors import ModelInputError
 from ..models.trim import (NEUTRAL_TOL, REDUCED_NAMES, TrimResult, find_trims, full_state,
@@ -732,11 +733,7 @@ def plot(diagram: Diagram, out_dir: Path) -> list:
         ax.set_xlim(math.degrees(diagram.mu_from), math.degrees(diagram.mu_to))
         ax.grid(True, alpha=0.3)
         ax.set_title(f"{diagram.vehicle}: straight-glide trims versus rigging angle")
-        fig.tight_layout()
-        p = out_dir / fname
-        fig.savefig(p, dpi=120)
-        plt.close(fig)
-        files.append(p)
+        files.append(save_figure(fig, out_dir / fname, dpi=120))
     return files
 
 

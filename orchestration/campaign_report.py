@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics as _metrics
+from .plots import save_figure
 
 R2D = 180.0 / math.pi
 
@@ -307,11 +308,7 @@ def plot_campaign(campaign, rows, out_dir: Path) -> list[Path]:
     ax.grid(alpha=0.3)
     if ok:
         ax.legend(title=campaign.group_by or None, loc="upper right", fontsize=8)
-    p = out_dir / "dispersion.png"
-    fig.tight_layout()
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out_dir / "dispersion.png"))
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
     for ax, metric, label, scale in ((axes[0], "miss_distance", "miss distance [m]", 1.0),
@@ -331,9 +328,5 @@ def plot_campaign(campaign, rows, out_dir: Path) -> list[Path]:
         for x in (-campaign.heading_tolerance * R2D, campaign.heading_tolerance * R2D):
             axes[1].axvline(x, color="k", ls="--", lw=0.8)
     fig.suptitle(f"{campaign.name}: {len(rows)} run(s)")
-    fig.tight_layout()
-    p = out_dir / "histograms.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(save_figure(fig, out_dir / "histograms.png"))
     return paths

@@ -73,8 +73,9 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import positive_float
+from .plots import save_figure
 from ..models.controller import NDIConfig, NDIController
-from ..models.dynamics import IDX as IDX_NED, model_params, rhs
+from ..models.dynamics import model_params, rhs
 from ..models.errors import ModelInputError
 from ..models.trim import REDUCED_NAMES, TrimResult, full_state, reduced_jacobian, reduced_state, trim
 from ..models.vehicle import Vehicle, default_vehicle
@@ -177,14 +178,10 @@ def controller_system(ctrl: NDIController, mode: str, delta_s: float = 0.0, rho:
 
 
 def observer_guess(ctrl: NDIController, x_ned, delta_a: float, delta_s: float, rho: float) -> list:
-    """The observer state at a closed-loop equilibrium: z_dot = 0 needs d_hat = -r_p_dot_model,
-    i.e. z = r_p + r_p_dot_model(x, delta_a) / omega_d ([] without an observer)."""
+    """The continuous observer state at a closed-loop equilibrium ([] without an observer)."""
     if ctrl.config.omega_d == 0.0:
         return []
-    from ..models.dynamics import yaw_acceleration_affine
-    ya = yaw_acceleration_affine(list(x_ned), (0.0, delta_s, 0.0, 0.0, 0.0, rho), ctrl.params)
-    a = ya.r0 + ya.r_odd * delta_a + ya.r_even * abs(delta_a)
-    return [float(x_ned[IDX_NED["r_p"]]) + a / ctrl.config.omega_d]
+    return [ctrl.observer_at_rest(x_ned, delta_s, (0.0, 0.0, 0.0), rho, delta_a)[0]]
 
 
 def closed_loop(plant, controller, name: str):
@@ -559,17 +556,12 @@ def discrete_controller(ctrl: NDIController, mode: str, x_hf, command: float, de
     s is the observer's memory in minimal form (empty for omega_d = 0): what the next step
     needs of (z, a, d_hat, delta_a), w = z + h (a/2 + d_hat) and delta_a. Returns
     (Kx, Ks, Kc, Sx, Ss, Sc) as 2-D arrays."""
-    from ..models.controller import observer_gain
-    from ..models.dynamics import yaw_acceleration_affine
     wind = (0.0, 0.0, 0.0)
     x_hf = np.asarray(x_hf, dtype=float)
     n_s = 2 if ctrl.config.omega_d > 0.0 else 0
     if n_s:
-        # the sampled observer's fixed point at this equilibrium: d_hat = -a, z = r_p - d_hat / L
-        xn = hf_to_ned(x_hf)
-        ya = yaw_acceleration_affine(xn, (0.0, delta_s, 0.0, 0.0, 0.0, rho), ctrl.params)
-        a = ya.r0 + ya.r_odd * delta_a + ya.r_even * abs(delta_a)
-        z = xn[IDX_NED["r_p"]] + a / observer_gain(ctrl.config.omega_d, h)
+        # the sampled observer's fixed point at this equilibrium (d_hat = -a)
+        z, a = ctrl.observer_at_rest(hf_to_ned(x_hf), delta_s, wind, rho, delta_a, dt=h)
         s_op = np.array([z - 0.5 * h * a, delta_a])
     else:
         s_op = np.zeros(0)
@@ -1070,11 +1062,7 @@ def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
         a1.grid(True, which="both", alpha=0.3)
         a2.grid(True, which="both", alpha=0.3)
         a1.legend(fontsize=8)
-        fig.tight_layout()
-        p = out_dir / fname
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        files.append(p)
+        files.append(save_figure(fig, out_dir / fname))
     # step responses
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     T = np.linspace(0.0, 2.0, 801)
@@ -1093,11 +1081,7 @@ def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
         ax.legend(fontsize=8)
     axes[0].set_title("inner loop step")
     axes[1].set_title("outer loop step")
-    fig.tight_layout()
-    p = out_dir / "steps.png"
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    files.append(p)
+    files.append(save_figure(fig, out_dir / "steps.png"))
     return files
 
 

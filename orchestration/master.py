@@ -139,20 +139,16 @@ class FMUUnit:
                              modelIdentifier=model, instanceName=instance)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
         self._ct = (ctypes, fmi2Real, fmi2ValueReference)
-        # the raw ctypes functions (fmpy's wrapper costs ~1 us a call, ~10 calls a step);
-        # the status is checked here as fmpy would
-        funcs = getattr(self.fmu, "_functions", {})
-        self._raw = {n: funcs.get(n) for n in ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal")}
-        # fmi2SetReal/fmi2GetReal once more, without argtypes, called with arguments
-        # converted once in `bind`: ctypes' per-call argument conversion is a third of
-        # such a call's cost (~1 us of ~3 us here)
+        # The stepping calls go straight to the FMU's functions, bypassing fmpy's wrappers
+        # (~1 us a call, ~10 calls a step), through a second handle on the library fmpy
+        # loaded (no dlopen). fmi2SetReal/fmi2GetReal have no argtypes: their arguments are
+        # ctypes objects built once in `bind` (per-call conversion is ~1 us of ~3 us).
+        # Every status is checked here as fmpy would.
+        lib = ctypes.CDLL(self.fmu.dll._name, handle=self.fmu.dll._handle)
         self._comp = ctypes.c_void_p(self.fmu.component)
-        self._set_real = self._get_real = None
-        dll = getattr(self.fmu, "dll", None)
-        if dll is not None and all(self._raw.values()):
-            lib = ctypes.CDLL(dll._name, handle=dll._handle)   # the loaded library, no dlopen
-            self._set_real, self._get_real = lib.fmi2SetReal, lib.fmi2GetReal
-            self._set_real.restype = self._get_real.restype = ctypes.c_int
+        self._set_real, self._get_real, self._do_step = lib.fmi2SetReal, lib.fmi2GetReal, lib.fmi2DoStep
+        self._set_real.restype = self._get_real.restype = self._do_step.restype = ctypes.c_int
+        self._do_step.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 
     def _check(self, fname, status):
         if status > 1:    # fmi2Warning
@@ -179,24 +175,18 @@ class FMUUnit:
         self._in_buf = (fmi2Real * len(inputs))()
         self._out_vr = (fmi2ValueReference * len(outputs))(*[self._vr(n).valueReference for n in outputs])
         self._out_buf = (fmi2Real * len(outputs))()
-        self._n_in, self._n_out = len(inputs), len(outputs)
         self._c_n_in, self._c_n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(len(outputs))
 
     def bind_fast(self, names):
         ctypes, fmi2Real, fmi2ValueReference = self._ct
         self._fast_vr = (fmi2ValueReference * len(names))(*[self._vr(n).valueReference for n in names])
         self._fast_buf = (fmi2Real * len(names))()
-        self._n_fast = len(names)
         self._c_n_fast = ctypes.c_size_t(len(names))
 
     def get_fast(self):
-        get = self._get_real
-        if get is None:
-            self.fmu.fmi2GetReal(self.fmu.component, self._fast_vr, self._n_fast, self._fast_buf)
-        else:
-            status = get(self._comp, self._fast_vr, self._c_n_fast, self._fast_buf)
-            if status > 1:
-                self._check("fmi2GetReal", status)
+        status = self._get_real(self._comp, self._fast_vr, self._c_n_fast, self._fast_buf)
+        if status > 1:
+            self._check("fmi2GetReal", status)
         return self._fast_buf[:]
 
     def set_start(self, name, value):
@@ -225,34 +215,22 @@ class FMUUnit:
     def set_inputs(self, values):
         buf = self._in_buf
         buf[:] = values
-        put = self._set_real
-        if put is None:
-            self.fmu.fmi2SetReal(self.fmu.component, self._in_vr, self._n_in, buf)
-        else:
-            status = put(self._comp, self._in_vr, self._c_n_in, buf)
-            if status > 1:
-                self._check("fmi2SetReal", status)
+        status = self._set_real(self._comp, self._in_vr, self._c_n_in, buf)
+        if status > 1:
+            self._check("fmi2SetReal", status)
 
     def set_input(self, name, value):
         self.fmu.setReal([self._vr(name).valueReference], [float(value)])
 
     def do_step(self, t, h):
-        raw = self._raw["fmi2DoStep"]
-        if raw is None:
-            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-        else:
-            status = raw(self._comp, t, h, 1)
-            if status > 1:
-                self._check("fmi2DoStep", status)
+        status = self._do_step(self._comp, t, h, 1)
+        if status > 1:
+            self._check("fmi2DoStep", status)
 
     def get_outputs(self):
-        get = self._get_real
-        if get is None:
-            self.fmu.fmi2GetReal(self.fmu.component, self._out_vr, self._n_out, self._out_buf)
-        else:
-            status = get(self._comp, self._out_vr, self._c_n_out, self._out_buf)
-            if status > 1:
-                self._check("fmi2GetReal", status)
+        status = self._get_real(self._comp, self._out_vr, self._c_n_out, self._out_buf)
+        if status > 1:
+            self._check("fmi2GetReal", status)
         return self._out_buf[:]
 
     def get_state(self):

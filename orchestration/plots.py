@@ -10,6 +10,16 @@ import numpy as np
 R2D = 180.0 / math.pi
 
 
+def save_figure(fig, path, dpi: int = 110) -> Path:
+    """Lay out, write and close a matplotlib figure; returns its path."""
+    import matplotlib.pyplot as plt
+    path = Path(path)
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _col(res, name):
     return res[name] if name in res.columns else None
 
@@ -71,8 +81,4 @@ def plot_flight(results, path: Path, title: str = "") -> Path:
     ax[0].set_aspect("equal", adjustable="datalim")
     if title:
         fig.suptitle(title if len(title) < 140 else title[:137] + "...", fontsize=10)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=90)

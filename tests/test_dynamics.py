@@ -158,7 +158,7 @@ def test_block_elimination_solves_the_assembled_system_everywhere(params, glide)
         for da in (u[0], -u[0], 0.0):
             _A, Bd = dyn.system_matrices(x, [da, *u[1:]], params)
             r_dot = np.linalg.solve(A, Bd)[dyn.Z_R_P_DOT]
-            assert ya.r0 + ya.r_odd * da + ya.r_even * abs(da) == pytest.approx(r_dot, rel=1e-9, abs=1e-9)
+            assert ya.at(da) == pytest.approx(r_dot, rel=1e-9, abs=1e-9)
 
 
 def test_compiled_core_is_the_python_source(params, glide):

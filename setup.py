@@ -1,20 +1,65 @@
-"""Build hook: compile the model core `models/eq4.py` with Cython when possible.
+"""Build hook: compile what is compiled, from one source each, when a C compiler is there.
 
-Everything else is declared in pyproject.toml. The compiled module is an optional
-speed-up built from the same Python source; if Cython or a C compiler is missing, or
-PARAFOIL_COSIM_PURE_PYTHON=1 is set, the package installs and runs as plain Python.
+* the model core `models/eq4.py`, by Cython (an optional speed-up of the same Python source);
+* the FMUs' own FMI binary `fmus/native/fmi2_python.c` (fmus/native_build.py), which the FMU
+  build copies into every FMU: it lets C/C++ hosts load the FMUs with no Python environment
+  prepared.
+
+Everything else is declared in pyproject.toml. If Cython or a C compiler is missing, or
+PARAFOIL_COSIM_PURE_PYTHON=1 is set, the package installs and runs as plain Python, and the
+FMU build falls back to pythonfmu's prebuilt binary (it says so).
 """
 
 import hashlib
+import importlib.util
 import os
 from pathlib import Path
 
-from setuptools import Extension, setup
+from setuptools import Distribution, Extension, setup
+from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
+PURE = os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") in ("1", "true", "yes")
+
+
+def _native_build():
+    spec = importlib.util.spec_from_file_location("_pfc_native_build", HERE / "fmus" / "native_build.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class BuildExt(build_ext):
+    """build_ext, then the FMI binary into the package's fmus/native folder."""
+
+    def run(self):
+        try:
+            super().run()
+        except Exception as exc:  # noqa: BLE001 - e.g. no compiler at all (not a CompileError)
+            # the model core runs as plain Python without it (models/dynamics.py)
+            print(f"warning: the compiled model core was not built ({type(exc).__name__}: {exc}); "
+                  f"models/eq4.py runs as plain Python")
+        if PURE:
+            return
+        if self.inplace:
+            dest = HERE / "fmus" / "native"
+        else:
+            dest = Path(self.build_lib) / "parafoil_cosim" / "fmus" / "native"
+        nb = _native_build()
+        built, message = nb.compile_binary(dest)
+        # optional, like the compiled model core: the FMU build says what it falls back to
+        print(("" if built else "warning: the FMUs' FMI binary was not built: ") + message)
+
+
+class BinaryDistribution(Distribution):
+    """A wheel with the compiled FMI binary is platform-specific even without extensions."""
+
+    def has_ext_modules(self):
+        return not PURE
+
 
 ext_modules = []
-if os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") not in ("1", "true", "yes"):
+if not PURE:
     try:
         from Cython.Build import cythonize
     except ImportError:
@@ -32,4 +77,4 @@ if os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") not in ("1", "true", "yes"):
             build_dir="build/cython", quiet=True,
             compiler_directives={"language_level": 3})
 
-setup(ext_modules=ext_modules)
+setup(ext_modules=ext_modules, cmdclass={"build_ext": BuildExt}, distclass=BinaryDistribution)

@@ -8,14 +8,21 @@ For every FMU the build stages, in a temporary folder:
 * the slave template (e.g. `fmus/parafoil9dof.py`) as the module ``<prefix>_<tag>_slave``,
   its ``_BUILD = {...}`` line rewritten to name that package;
 * resources: the vehicle (``vehicle.json``, for the plant and the controller's onboard
-  model: what an empty vehicle file parameter means) and ``build_info.json``.
+  model: what an empty vehicle file parameter means), ``build_info.json``, and what the
+  FMU's binary needs to find and start a Python in a host that has none:
+  ``pfc-fmi2-bridge.py`` (fmus/fmi_bridge.py), ``python-probe.py`` (fmus/python_probe.py),
+  ``python-requires.txt`` (the modules beyond the standard library the FMU imports),
+  ``python-built-with.txt`` (the probe's description of the building interpreter) and
+  ``python.txt`` (where a user may name another interpreter).
 
 ``tag`` is the first 8 hex digits of a SHA-256 over everything bundled (sources, data,
 vehicle, FMU name, pythonfmu version): two builds share a name only when they bundle
 identical code, so FMUs built from different sources never collide in one interpreter,
 and an FMU never picks up the host's `parafoil_cosim`. pythonfmu then zips it all under
-``resources/`` (put first on sys.path when the FMU is loaded), adds its binaries, and
-the result is checked with fmpy's validator.
+``resources/`` and adds its binaries; the Linux x86_64 one is replaced by the project's own
+(fmus/native/fmi2_python.c, compiled at install: it starts a Python itself in hosts that
+have none and keeps one thread state per host thread), or kept, with a warning, where
+that binary could not be compiled. The result is checked with fmpy's validator.
 """
 
 from __future__ import annotations
@@ -31,7 +38,7 @@ import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Optional
 
 HERE = Path(__file__).resolve().parent
 MODELS_DIR = HERE.parent / "models"
@@ -48,17 +55,39 @@ class FmuSpec:
     template: str             # slave template, a file in fmus/
     prefix: str               # bundled package name prefix (lower case, unique per FMU)
     needs_vehicle: bool = False
+    requires: tuple[str, ...] = ()   # modules beyond the standard library imported at run time
 
 
 FMU_SPECS: dict[str, FmuSpec] = {
-    "Parafoil9DOF": FmuSpec("Parafoil9DOF", "parafoil9dof.py", "pfc_parafoil9dof", needs_vehicle=True),
-    "WindAtmosphere": FmuSpec("WindAtmosphere", "wind_atmosphere.py", "pfc_windatmosphere"),
-    "NDIController": FmuSpec("NDIController", "ndi_controller.py", "pfc_ndicontroller", needs_vehicle=True),
+    "Parafoil9DOF": FmuSpec("Parafoil9DOF", "parafoil9dof.py", "pfc_parafoil9dof", needs_vehicle=True,
+                            requires=("numpy", "scipy")),
+    "WindAtmosphere": FmuSpec("WindAtmosphere", "wind_atmosphere.py", "pfc_windatmosphere",
+                              requires=("numpy", "scipy")),
+    "NDIController": FmuSpec("NDIController", "ndi_controller.py", "pfc_ndicontroller", needs_vehicle=True,
+                             requires=("numpy", "scipy")),
 }
+
+PYTHON_TXT = """\
+# The Python this FMU starts when its host runs none (C/C++ co-simulation tools): write the
+# path of a python3 executable (CPython >= 3.10 with a shared libpython and the modules listed
+# in python-requires.txt) on the first line that is not a comment.
+# Order of precedence: a Python already running in the host process; the environment variable
+# PARAFOIL_COSIM_FMU_PYTHON; this file; the Python the FMU was built with
+# (python-built-with.txt); python3 on PATH.
+"""
 
 
 class BuildError(RuntimeError):
     """The FMU could not be built or does not validate."""
+
+
+def fmi_binary() -> tuple[Optional[Path], str]:
+    """The project's FMI binary for this platform (compiled at install), or (None, why not)."""
+    from . import native_build
+
+    if native_build.platform_folder() is None:
+        return None, f"no port of the project's binary to {sys.platform}"
+    return native_build.installed_binary()
 
 
 def vehicle_json(vehicle_file=None) -> bytes:
@@ -131,12 +160,15 @@ def _isolated_import_state(prefix: str):
                 del sys.modules[name]
 
 
-def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validate: bool = True) -> Path:
+def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validate: bool = True,
+              binary: str = "auto") -> Path:
     """Build one FMU into out_dir/<name>.fmu and return its path.
 
     ``vehicle_file``: the built-in vehicle (TOML or JSON; default: the project's
     135 kg vehicle). ``models_dir``: the model package to bundle (default: the one
-    this module belongs to; tests use a modified copy).
+    this module belongs to; tests use a modified copy). ``binary``: "auto" (the project's
+    binary where it was compiled, else pythonfmu's with a warning), "project" (an error
+    if it is missing) or "pythonfmu".
     """
     from pythonfmu.builder import FmuBuilder
 
@@ -156,6 +188,12 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
     if re.search(r"^\s*from \.|^\s*import parafoil_cosim|^\s*from parafoil_cosim", common, re.MULTILINE):
         raise BuildError("fmus/common.py must import only the standard library and pythonfmu")
 
+    if binary not in ("auto", "project", "pythonfmu"):
+        raise BuildError(f"binary {binary!r}: expected 'auto', 'project' or 'pythonfmu'")
+    own_binary, binary_note = (None, "pythonfmu's binary requested") if binary == "pythonfmu" else fmi_binary()
+    if own_binary is None and binary == "project":
+        raise BuildError(f"the project's FMI binary is not available: {binary_note}")
+
     resources: dict[str, bytes] = {}
     vehicle_name = None
     if spec.needs_vehicle:
@@ -173,11 +211,21 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
     build = {"package": package, "common": f"{package}.fmu_common", "tag": tag, "version": version}
     slave_source = _BUILD_LINE.sub(lambda m: f"_BUILD = {build!r}", template, count=1)
 
+    from . import fmi_bridge, python_probe
+
+    resources["pfc-fmi2-bridge.py"] = Path(fmi_bridge.__file__).read_bytes()
+    resources["python-probe.py"] = Path(python_probe.__file__).read_bytes()
+    resources["python-requires.txt"] = "".join(m + "\n" for m in spec.requires).encode()
+    resources["python.txt"] = PYTHON_TXT.encode()
+    # not part of the tag: it describes the building machine, not the bundled code
+    resources["python-built-with.txt"] = ("\n".join(python_probe.describe(spec.requires)) + "\n").encode()
+
     import pythonfmu
     info = {"model_identifier": name, "version": version, "package": package,
             "slave_module": slave_module, "tag": tag,
             "vehicle": vehicle_name, "pythonfmu": pythonfmu.__version__,
             "python_built_with": sys.version.split()[0],
+            "fmi_binary_linux64": "parafoil-cosim fmi2_python" if own_binary is not None else "pythonfmu",
             "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     resources["build_info.json"] = json.dumps(info, indent=1).encode("utf-8")
 
@@ -198,6 +246,12 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
             except Exception as exc:
                 raise BuildError(f"pythonfmu could not build {name}: {type(exc).__name__}: {exc}") from exc
     built = Path(built)
+    if own_binary is not None:
+        _replace_binary(built, f"binaries/linux64/{name}.so", own_binary)
+    else:
+        import warnings
+        warnings.warn(f"{name}.fmu carries pythonfmu's Linux binary ({binary_note}): C/C++ hosts "
+                      f"then need the environment of `parafoil-cosim fmu-env`", stacklevel=2)
     _check_archive(built, spec, slave_module)
     if validate:
         from fmpy.validation import validate_fmu
@@ -206,6 +260,20 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
         if problems:
             raise BuildError(f"{built} does not validate:\n  " + "\n  ".join(problems))
     return built
+
+
+def _replace_binary(fmu: Path, member: str, binary: Path) -> None:
+    """Rewrite the archive with `member` replaced by the file `binary`."""
+    tmp = fmu.with_suffix(".fmu.tmp")
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+        for item in src.infolist():
+            if item.filename != member:
+                dst.writestr(item, src.read(item.filename))
+        info = zipfile.ZipInfo(member, date_time=time.gmtime(binary.stat().st_mtime)[:6])
+        info.external_attr = 0o755 << 16
+        info.compress_type = zipfile.ZIP_DEFLATED
+        dst.writestr(info, binary.read_bytes())
+    tmp.replace(fmu)
 
 
 def _check_archive(path: Path, spec: FmuSpec, slave_module: str) -> None:

@@ -32,14 +32,19 @@ The base class does the rest:
 * never lets an exception out of an FMI callback. pythonfmu 0.7 turns any exception
   into fmi2Fatal (and destroys the Python instance; in doStep the message is lost).
   Instead errors are logged through the FMU logger with fmi2Error status, naming the
-  variable, value and time, and the call that can carry a status (doStep) returns
-  False, which the binary reports as fmi2Discard. Failures of calls that cannot carry
-  a status in pythonfmu (set*, exitInitializationMode, setFMUstate) are latched and
-  reported by the next doStep.
+  variable, value and time, and doStep returns False (fmi2Discard). The other calls
+  (set*, setupExperiment, exitInitializationMode, setFMUstate) return the status of what
+  they refused (an `Fmi2Status`; None is OK), which the project's own binary
+  (fmus/native/fmi2_python.c) reports as the call's status. pythonfmu's binary ignores it,
+  so under that binary a refused call is latched and reported by the next doStep; so is a
+  refused get (which returns values, not a status) under either binary.
 
-pythonfmu's C layer forwards log messages only when the instance was created with
-loggingOn = true (or fmi2SetDebugLogging enabled it): masters must switch logging on
-to see the reasons of a Discard.
+The project's binary passes two more constructor arguments: ``fmu_guid`` (the GUID the host
+read from modelDescription.xml, checked against this build's) and ``fmi_binary`` (its
+name: it reports call statuses and hands messages to the printf-style FMI logger with '%'
+escaped itself). It forwards errors and warnings always; pythonfmu's C layer forwards
+messages only when the instance was created with loggingOn = true (or fmi2SetDebugLogging
+enabled it).
 
 This module imports only the standard library and pythonfmu: the build bundles it
 into each FMU under a name unique to the FMU and build.
@@ -235,12 +240,20 @@ def _fmt(value: float) -> str:
 
 
 class InvalidState:
-    """What `_fmu_state_from_bytes` returns for bytes that are not a valid state of this FMU."""
+    """What `_fmu_state_from_bytes` returns for bytes that are not a valid state of this FMU.
+
+    The project's binary reads ``fmi_rejection`` and fails fmi2DeSerializeFMUstate with it;
+    pythonfmu's binary hands the object on, and fmi2SetFMUstate refuses it.
+    """
 
     __slots__ = ("reason",)
 
     def __init__(self, reason: str):
         self.reason = reason[:MAX_MESSAGE]
+
+    @property
+    def fmi_rejection(self) -> str:
+        return self.reason
 
 
 class AdapterBase(Fmi2Slave):
@@ -307,12 +320,19 @@ class AdapterBase(Fmi2Slave):
     # ------------------------------------------------------------------ lifecycle ----
 
     def __init__(self, **kwargs):
+        fmu_guid = kwargs.pop("fmu_guid", None)
+        # the project's binary reports statuses and escapes messages; pythonfmu's does neither
+        self._own_binary = kwargs.pop("fmi_binary", None) is not None
         super().__init__(**kwargs)
         cls = type(self)
         _hold_module_dict(cls.__module__)          # see _PYTHONFMU_DICT_REFS
         self.modelName = cls.MODEL_IDENTIFIER
         self.guid = uuid.uuid5(uuid.NAMESPACE_URL, f"urn:parafoil-cosim:{cls.MODEL_IDENTIFIER}:"
                                                    f"{cls.BUNDLE}:{cls._LAYOUT}")
+        if fmu_guid and fmu_guid.strip("{}").lower() != str(self.guid):
+            raise ValueError(f"fmuGUID {fmu_guid!r} is not this FMU's {{{self.guid}}}: the host read a "
+                             f"modelDescription.xml of another build than the code in these resources")
+        self._status = None                    # the status of the current call (see _take_status)
         self._values: list = [_initial_value(v) for v in cls._SPEC]
         self.time: float = 0.0
         self._mode = INSTANTIATED
@@ -342,6 +362,7 @@ class AdapterBase(Fmi2Slave):
             self.time = float(start_time)
         except Exception as exc:  # noqa: BLE001 - never raise into the FMI layer
             self._fail(f"setupExperiment: start time {start_time!r} is not a number ({exc})")
+        return self._take_status()
 
     def enter_initialization_mode(self):
         self._mode = INITIALIZATION
@@ -350,11 +371,20 @@ class AdapterBase(Fmi2Slave):
         self._ensure_initial_state()
         self._mode = STEPPING
         self._lazy_dirty = True
+        return self._take_status()
 
     def terminate(self):
         self._mode = TERMINATED
 
+    def _release(self) -> None:
+        """Called by the project's binary at fmi2FreeInstance: the registered variables'
+        getters and setters hold the instance, so without this it would wait for the next
+        full garbage collection (memory grows in a host that instantiates and frees in a loop)."""
+        self.vars.clear()
+        self.__dict__.clear()
+
     def do_step(self, current_time: float, step_size: float) -> bool:
+        self._status = None
         if self._mode is not STEPPING or self._failed is not None or self._pending is not None:
             return self._refuse_step(current_time)
         if not 0.0 < step_size < math.inf:
@@ -430,20 +460,36 @@ class AdapterBase(Fmi2Slave):
     # ------------------------------------------------------------------ logging ----
 
     def log_error(self, msg: str) -> None:
-        self.log(_printf_safe(msg), status=Fmi2Status.error, category="logStatusError")
+        self.log(self._log_text(msg), status=Fmi2Status.error, category="logStatusError")
 
     def log_warning(self, msg: str) -> None:
-        self.log(_printf_safe(msg), status=Fmi2Status.warning, category="logStatusWarning")
+        self.log(self._log_text(msg), status=Fmi2Status.warning, category="logStatusWarning")
+
+    def _log_text(self, msg: str) -> str:
+        msg = msg[:MAX_MESSAGE]
+        # pythonfmu's binary hands the message to the printf-style FMI logger as the format
+        return msg if self._own_binary else msg.replace("%", "%%")
 
     def _fail(self, msg: str) -> None:
         """Log an error and latch it: every doStep is discarded until re-initialization/restore."""
         self._failed = msg[:MAX_MESSAGE]
+        self._status = Fmi2Status.error
         self.log_error(msg)
 
-    def _reject(self, msg: str) -> None:
-        """Log an error and discard the next doStep (the rejected call could not return a status)."""
-        self._pending = msg[:MAX_MESSAGE]
+    def _reject(self, msg: str, latch: bool = False) -> None:
+        """Log an error and make the current call return fmi2Discard; where that status does
+        not reach the host (pythonfmu's binary, or `latch` for a call without a status), the
+        next doStep is discarded with the message."""
+        if latch or not self._own_binary:
+            self._pending = msg[:MAX_MESSAGE]
+        if self._status is None:
+            self._status = Fmi2Status.discard
         self.log_error(msg)
+
+    def _take_status(self):
+        """The status of the call now ending (None: OK), reset for the next one."""
+        status, self._status = self._status, None
+        return status
 
     def _log_exception(self, context: str, exc: BaseException) -> None:
         self.log_error(f"{context}: {_describe(exc)}")
@@ -478,14 +524,16 @@ class AdapterBase(Fmi2Slave):
         if self._lazy_dirty and not self._LAZY_VRS.isdisjoint(vrs):
             self._refresh_lazy()
         out = []
+        status = self._status       # a get carries no status: its refusals show in the next doStep
         for vr in vrs:
             v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
             if v is None or v.type != kind:
                 what = "no variable" if v is None else f"variable {v.name} of type {v.type}"
-                self._reject(f"get{kind}: value reference {vr!r} is {what}, not a {kind}")
+                self._reject(f"get{kind}: value reference {vr!r} is {what}, not a {kind}", latch=True)
                 out.append(_placeholder(kind))
             else:
                 out.append(self._values[vr])
+        self._status = status
         return out
 
     def set_real(self, vrs, values):
@@ -508,15 +556,19 @@ class AdapterBase(Fmi2Slave):
             except TypeError:
                 pass
         self._set_checked(vrs, values, REAL)
+        return self._take_status()
 
     def set_integer(self, vrs, values):
         self._set_checked(vrs, values, INTEGER)
+        return self._take_status()
 
     def set_boolean(self, vrs, values):
         self._set_checked(vrs, values, BOOLEAN)
+        return self._take_status()
 
     def set_string(self, vrs, values):
         self._set_checked(vrs, values, STRING)
+        return self._take_status()
 
     def _set_checked(self, vrs, values, kind):
         for vr, value in zip(vrs, values):
@@ -585,16 +637,16 @@ class AdapterBase(Fmi2Slave):
         if isinstance(state, InvalidState):
             self._fail(f"setFMUstate: rejected state ({state.reason}); the FMU kept its previous "
                        f"state, further steps are discarded until a valid state is set")
-            return
+            return self._take_status()
         try:
             self.restore_internal(state["internal"], state["values"])
         except StateRejected as exc:
             self._fail(f"setFMUstate: rejected state ({exc}); the FMU kept its previous state, "
                        f"further steps are discarded until a valid state is set")
-            return
+            return self._take_status()
         except Exception as exc:  # noqa: BLE001
             self._fail(f"setFMUstate failed, the FMU state is undefined: {_describe(exc)}")
-            return
+            return self._take_status()
         self._values[:] = state["values"]
         self.time = state["time"]
         self._mode = state["mode"]
@@ -602,6 +654,7 @@ class AdapterBase(Fmi2Slave):
         self._pending = state["pending"]
         self._lazy_dirty = state["lazy_dirty"]
         self._init_dirty = state["init_dirty"]
+        return self._take_status()
 
     @classmethod
     def _fmu_state_to_bytes(cls, state) -> bytes:
@@ -1070,11 +1123,6 @@ def _xml_value(kind: str, value) -> str:
     if kind == BOOLEAN:
         return "true" if value else "false"
     return str(value)
-
-
-def _printf_safe(msg: str) -> str:
-    """The FMI logger treats the message as a printf format: escape '%' (after truncating)."""
-    return msg[:MAX_MESSAGE].replace("%", "%%")
 
 
 def _describe(exc: BaseException) -> str:

@@ -1,8 +1,11 @@
-"""The environment a C/C++ FMI importer needs to run the project's pythonfmu FMUs.
+"""An explicit Python environment for C/C++ FMI importers (the `fmu-env` command).
 
-On Linux the FMU binary (pythonfmu's export library) does not link libpython: it uses
-the interpreter already in the process. A Python host (fmpy, a Python master) just
-works. A C/C++ host must
+The FMUs' own binary (fmus/native/fmi2_python.c) finds and starts a Python itself in a host
+that has none, so C/C++ tools need nothing prepared. This environment is for two cases: a
+user who wants to choose the interpreter explicitly (with libpython preloaded, the binary
+starts that one, and Python itself reads PYTHONHOME and PYTHONPATH), and FMUs built where no
+C compiler was available, which carry pythonfmu's binary: it links no libpython and uses
+the interpreter already in the process. Such a C/C++ host must
 
 * preload the shared libpython of a Python that has numpy and scipy
   (``LD_PRELOAD=<LIBDIR>/<INSTSONAME>``, e.g. ``libpython3.11.so.1.0``), otherwise
@@ -70,17 +73,10 @@ def no_shared_libpython_message() -> str:
 
 def find_libpython() -> Optional[Path]:
     """Path of this interpreter's shared libpython (libpython3.X.so.1.0), or None."""
-    dirs = [d for d in (sysconfig.get_config_var("LIBDIR"), os.path.join(sys.base_prefix, "lib"),
-                        sysconfig.get_config_var("LIBPL")) if d]
-    for var in ("INSTSONAME", "LDLIBRARY"):     # the soname first: what the dynamic linker wants
-        name = sysconfig.get_config_var(var)
-        if not name or not (".so" in name or name.endswith(".dylib")):
-            continue                            # e.g. libpython3.11.a: a static build
-        for d in dirs:
-            path = Path(d) / name
-            if path.is_file():
-                return path
-    return None
+    from .python_probe import find_libpython as find
+
+    path = find()
+    return Path(path) if path is not None else None
 
 
 def _site_dirs() -> tuple[str, ...]:

@@ -1,86 +1,271 @@
-"""A C program (tests/fmu_c_host/host.c, compiled here with gcc) runs the FMUs.
+"""The FMUs in a C host with no Python environment prepared (tests/fmu_c_host/host.c, gcc).
 
-This is the recipe of fmus/host_env.py in action: LD_PRELOAD of libpython, PYTHONHOME,
-PYTHONPATH, and a file:/// resource URI. Expected: Parafoil9DOF glides as the brief says,
-about 4.4 m/s descent, so h drops about 4.4 m in 100 steps of 0.01 s; WindAtmosphere gives
-the US Standard Atmosphere density at its start height of 1000 m (1.1117 kg/m3).
+The host is started with a clean environment (no PYTHONHOME, PYTHONPATH, LD_PRELOAD, a PATH
+of system folders only), loads the FMU binaries with dlopen as C/C++ tools do and links no
+libpython: the FMUs' own binary must find and start a Python itself. Expected values come
+from our Python master (orchestration.master.run) running the same FMUs on the same
+scenario: the same calls on the same code give the same doubles, bit for bit.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import io
 import os
 import shutil
 import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
-from fmpy import read_model_description
 
+from parafoil_cosim.fmus.build import build_fmu
 from parafoil_cosim.fmus.host_env import host_env, print_host_env
+from parafoil_cosim.orchestration.master import run
+from parafoil_cosim.orchestration.scenarios import load_scenario
 
-HOST_C = Path(__file__).parent / "fmu_c_host" / "host.c"
+sys.path.insert(0, str(Path(__file__).parent))
+import c_host  # noqa: E402
 
-pytestmark = [
-    pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not available"),
-    pytest.mark.skipif(host_env().libpython is None, reason="this Python has no shared libpython"),
-]
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc is needed to compile the C host")
+
+MODELS = ("Parafoil9DOF", "WindAtmosphere", "NDIController")
+FLIGHT_S = 20.0          # covers the 90 deg heading command at 10 s
 
 
 @pytest.fixture(scope="module")
-def c_host(tmp_path_factory):
-    exe = tmp_path_factory.mktemp("c_host") / "host"
-    subprocess.run(["gcc", "-O1", "-Wall", "-Werror", "-o", str(exe), str(HOST_C), "-ldl"],
-                   check=True, capture_output=True, text=True)
-    return exe
-
-
-def _unpack(fmu, d):
-    with zipfile.ZipFile(fmu) as zf:
-        zf.extractall(d)
-    md = read_model_description(str(fmu))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    return d, md.guid, vr, md.coSimulation.modelIdentifier
+def host(tmp_path_factory):
+    return c_host.compile_host(tmp_path_factory.mktemp("c_host"))
 
 
 @pytest.fixture(scope="module")
 def unpacked(built_fmus, tmp_path_factory):
-    return _unpack(built_fmus["Parafoil9DOF"], tmp_path_factory.mktemp("unpacked"))
+    root = tmp_path_factory.mktemp("unpacked")
+    return {m: c_host.unpack(built_fmus[m], root / m) for m in MODELS}
 
 
-def _run(c_host, unpacked, env, steps=100, variable="h"):
-    d, guid, vr, model = unpacked
-    uri = (d / "resources").as_uri()
-    assert uri.startswith("file:///")
-    lib = d / "binaries" / "linux64" / f"{model}.so"
-    return subprocess.run([str(c_host), str(lib), guid, uri, str(vr[variable]), str(steps), "0.01"],
-                          env=env, capture_output=True, text=True, timeout=300)
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("heading-tracking")
 
 
-def test_c_host_steps_the_fmu_and_it_glides(c_host, unpacked):
-    r = _run(c_host, unpacked, host_env().environ())
-    assert r.returncode == 0, r.stdout + r.stderr
-    values = dict(line.split() for line in r.stdout.splitlines() if line.startswith(("start", "end")))
-    start, end = float(values["start"]), float(values["end"])
-    assert start == 1000.0
-    assert start - end == pytest.approx(4.4, abs=0.15)
-    assert "done" in r.stdout
+def _master(scenario, built_fmus, coupling=None):
+    system = scenario.system if coupling is None else dataclasses.replace(scenario.system, coupling=coupling)
+    return run(system, fmus=built_fmus, parameters=scenario.parameters, schedules=scenario.schedules,
+               initial_links=scenario.initial_links, t_stop=FLIGHT_S, h=scenario.step, progress=False)
 
 
-def test_c_host_steps_the_wind_fmu(c_host, built_fmus, tmp_path):
-    r = _run(c_host, _unpack(built_fmus["WindAtmosphere"], tmp_path), host_env().environ(), variable="rho")
-    assert r.returncode == 0, r.stdout + r.stderr
-    values = dict(line.split() for line in r.stdout.splitlines() if line.startswith(("start", "end")))
-    assert float(values["start"]) == pytest.approx(1.1117, abs=1e-4)
-    assert float(values["end"]) == float(values["start"])           # still at 1000 m
+def _host_run(host, scenario, unpacked, tmp_path, **plan):
+    out = tmp_path / "host.csv"
+    plan_file = c_host.write_plan(tmp_path / "plan.txt", scenario, unpacked, csv_path=out,
+                                  stop_time=FLIGHT_S, **plan)
+    r = c_host.run_host(host, "run", plan_file)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert "BADLOG" not in r.stdout
+    return c_host.read_csv(out, scenario, unpacked), r.stdout
 
 
-def test_without_the_host_environment_the_fmu_cannot_load(c_host, unpacked):
-    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
-    r = _run(c_host, unpacked, env, steps=1)
-    assert r.returncode == 3
-    assert "undefined symbol" in r.stderr
+def _assert_same_flight(host_cols, master_result):
+    assert len(host_cols["time"]) == len(master_result.time)
+    np.testing.assert_array_equal(host_cols["time"], master_result.time)
+    for name, values in host_cols.items():
+        if name != "time":
+            np.testing.assert_array_equal(np.array(values), master_result[name], err_msg=name)
+    psi = np.array(host_cols["parafoil.psi_p"])
+    assert psi[-1] == pytest.approx(np.pi / 2, abs=0.05)     # it turned to the commanded 90 deg
+
+
+def test_closed_loop_from_a_clean_environment_equals_our_master(host, scenario, unpacked, built_fmus, tmp_path):
+    cols, stdout = _host_run(host, scenario, unpacked, tmp_path)
+    assert "started by the FMU" in stdout                   # no Python in the host: the FMU started one
+    _assert_same_flight(cols, _master(scenario, built_fmus))
+
+
+def test_jacobi_coupling_equals_our_masters_jacobi_run(host, scenario, unpacked, built_fmus, tmp_path):
+    cols, _ = _host_run(host, scenario, unpacked, tmp_path, coupling="jacobi")
+    jacobi = _master(scenario, built_fmus, coupling="jacobi")
+    _assert_same_flight(cols, jacobi)
+    gauss_seidel = _master(scenario, built_fmus)
+    assert not np.array_equal(jacobi["parafoil.psi_p"], gauss_seidel["parafoil.psi_p"])  # a real difference
+
+
+def test_each_unit_on_its_own_worker_thread_gives_the_same_flight(host, scenario, unpacked, built_fmus, tmp_path):
+    """As libcosim does: every FMI call of a unit from a C worker thread of its own."""
+    cols, _ = _host_run(host, scenario, unpacked, tmp_path, threads=True)
+    _assert_same_flight(cols, _master(scenario, built_fmus))
+
+
+@pytest.mark.parametrize("threads", [False, True])
+def test_a_calling_thread_keeps_one_python_thread_state(host, scenario, unpacked, tmp_path, threads):
+    """The host asks Python for its thread's state after the first FMI call and after the last:
+    the same state (id) means none was created and destroyed per call."""
+    _, stdout = _host_run(host, scenario, unpacked, tmp_path, threads=threads, tstate=True)
+    states = [line.split() for line in stdout.splitlines() if line.startswith("tstate ")]
+    assert len(states) == 3
+    for _tag, unit, first, last in states:
+        assert int(first) > 0 and first == last, (unit, first, last)
+
+
+def test_in_a_python_host_the_fmu_uses_that_python_and_starts_no_other(unpacked, tmp_path):
+    """fmpy in a process whose FMU cannot find any other Python (its build-time one gone, no
+    python3 on PATH): the FMU runs in the host's interpreter."""
+    u = _copy(unpacked["NDIController"], tmp_path / "ctrl")
+    _break_record(u)
+    script = f"""
+from fmpy import simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+msgs = []
+r = simulate_fmu({str(u.root)!r}, stop_time=0.05, output_interval=0.01, output=["delta_a"], debug_logging=True,
+                 logger=lambda *a: msgs.append(a[-1].decode()))
+print("ROWS", len(r))
+print("\\n".join(msgs))
+"""
+    env = dict(os.environ, PATH=str(tmp_path / "empty"))
+    env.pop("PARAFOIL_COSIM_FMU_PYTHON", None)
+    r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "ROWS 6" in r.stdout
+    assert "instantiated in the Python %d.%d" % sys.version_info[:2] in r.stdout
+    assert "running in this process" in r.stdout
+
+
+def _break_record(u: c_host.Unpacked) -> None:
+    record = u.root / "resources" / "python-built-with.txt"
+    lines = record.read_text().splitlines()
+    record.write_text("\n".join("executable /nonexistent/bin/python3" if ln.startswith("executable ")
+                                else ln for ln in lines) + "\n")
+
+
+# ----- failure paths: a NULL instance or an error status, the cause in the log, no crash ----------
+
+def _instantiate(host, unpacked, model, *extra, uri=None, guid=None, env=None):
+    u = unpacked[model]
+    r = c_host.run_host(host, "instantiate", u.library, guid or u.guid, u.uri if uri is None else uri, *extra,
+                        env=env)
+    assert r.returncode == 0, f"the host died (status {r.returncode}):\n{r.stdout}\n{r.stderr}"
+    assert "BADLOG" not in r.stdout, r.stdout
+    return r.stdout
+
+
+def _copy(u: c_host.Unpacked, dest: Path) -> c_host.Unpacked:
+    shutil.copytree(u.root, dest)
+    return dataclasses.replace(u, root=dest)
+
+
+@pytest.fixture
+def no_python_found(unpacked, tmp_path):
+    """The wind FMU where every candidate interpreter fails: its build-time Python is gone, the
+    variable names a Python without numpy, and PATH has no python3."""
+    u = _copy(unpacked["WindAtmosphere"], tmp_path / "wind")
+    _break_record(u)
+    bare = tmp_path / "bare"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(bare)], check=True)
+    env = c_host.clean_env(PATH=str(tmp_path / "empty"), PARAFOIL_COSIM_FMU_PYTHON=str(bare / "bin" / "python"))
+    return {"WindAtmosphere": u}, env, bare
+
+
+def test_no_usable_python_gives_a_null_instance_and_says_what_each_candidate_lacks(host, no_python_found):
+    unpacked, env, bare = no_python_found
+    out = _instantiate(host, unpacked, "WindAtmosphere", env=env)
+    assert "instance NULL" in out
+    assert "category=logStatusError" in out and "[probe]" in out      # instance name and category
+    text = out.replace("\n", " ")
+    assert "no usable Python" in text
+    assert f"PARAFOIL_COSIM_FMU_PYTHON ({bare / 'bin' / 'python'}): Python" in text and "has no module numpy" in text
+    assert "/nonexistent/bin/python3 does not exist" in text
+    assert "python3 on PATH" in text
+    assert f"{sys.version_info[0]}.{sys.version_info[1]}" in text
+
+
+def test_the_variable_chooses_the_interpreter(host, no_python_found):
+    """The same FMU, PARAFOIL_COSIM_FMU_PYTHON naming the Python these tests run in (it has numpy)."""
+    unpacked, env, _bare = no_python_found
+    env["PARAFOIL_COSIM_FMU_PYTHON"] = sys.executable
+    out = _instantiate(host, unpacked, "WindAtmosphere", "steps", "3", env=env)
+    assert "instance ok" in out and "dostep status 0" in out, out      # the only usable candidate
+
+
+@pytest.mark.parametrize("uri, says", [
+    ("file:///nonexistent/resources", "'/nonexistent/resources' (fmuResourceLocation 'file:///nonexistent/resources') does not exist"),
+    ("http://example.org/resources", "is not a file: URI"),
+    ("file://otherhost/resources", "names a remote host"),
+    ("", "fmuResourceLocation is empty"),
+])
+def test_a_bad_resource_location_gives_a_null_instance_and_the_reason(host, unpacked, uri, says):
+    out = _instantiate(host, unpacked, "Parafoil9DOF", uri=uri)
+    assert "instance NULL" in out
+    assert says in out and "category=logStatusError" in out, out
+
+
+@pytest.mark.parametrize("form", ["file:{path}", "file://localhost{path}", "{path}", "file://{root}"])
+def test_resource_locations_hosts_pass_in_practice_are_understood(host, unpacked, form):
+    """A single-slash file: URI (it crashed a host with pythonfmu's binary), localhost, a plain
+    path, and the FMU's root folder instead of its resources folder."""
+    u = unpacked["NDIController"]
+    uri = form.format(path=str(u.root / "resources"), root=str(u.root))
+    out = _instantiate(host, unpacked, "NDIController", "steps", "2", uri=uri)
+    assert "instance ok" in out and "dostep status 0" in out, out
+
+
+def test_another_builds_guid_is_refused(host, unpacked):
+    out = _instantiate(host, unpacked, "Parafoil9DOF", guid="{00000000-0000-0000-0000-000000000000}")
+    assert "instance NULL" in out
+    assert "is not this FMU's" in out and unpacked["Parafoil9DOF"].guid in out
+
+
+def test_set_string_with_invalid_utf8_is_refused_and_the_instance_runs_on(host, unpacked):
+    u = unpacked["WindAtmosphere"]
+    out = _instantiate(host, unpacked, "WindAtmosphere", "badstring", str(u.vr["profile"]), "steps", "3")
+    assert "setstring status 3" in out                                   # fmi2Error
+    assert "is not valid UTF-8 (byte 0xE9 at offset 3); nothing was set" in out
+    assert "dostep status 0" in out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", MODELS)
+def test_memory_per_instantiate_free_cycle_stays_below_2_kB(host, unpacked, model):
+    """1000 cycles of instantiate, initialize, one step, terminate, free, after 300 to warm up
+    (pythonfmu's binary grew 14-30 kB per cycle, linearly)."""
+    u = unpacked[model]
+    r = c_host.run_host(host, "cycles", u.library, u.guid, u.uri, 1000, 300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    per_cycle = float(r.stdout.split("bytes_per_cycle")[1].split()[0])
+    assert per_cycle < 2048, r.stdout[-500:]
+
+
+# ----- the fallback: pythonfmu's own binary, which needs the environment of `fmu-env` ---------------
+
+@pytest.fixture(scope="module")
+def pythonfmu_wind(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pythonfmu_binary")
+    with pytest.warns(UserWarning, match="carries pythonfmu's Linux binary"):
+        fmu = build_fmu("WindAtmosphere", d, binary="pythonfmu")
+    return c_host.unpack(fmu, d / "unpacked")
+
+
+def test_pythonfmus_binary_needs_the_fmu_env_recipe_and_then_churns_thread_states(host, pythonfmu_wind, tmp_path):
+    """What the project's binary replaces: without `fmu-env` the library does not load; with it,
+    every FMI call from a C thread gets a new Python thread state (the thread-state check of the
+    tests above fails on it). The run's own result is not asserted on: at process exit pythonfmu's
+    library destructor finalizes the interpreter, which may abort the host after its last output."""
+    if host_env().libpython is None:
+        pytest.skip("this Python has no shared libpython")
+    scenario = load_scenario("heading-tracking")
+    wind_only = copy.deepcopy(scenario)
+    wind_only.system = dataclasses.replace(scenario.system, components={"wind": "WindAtmosphere"},
+                                           order=["wind"], connections=[], initial_links=[])
+    wind_only.parameters, wind_only.schedules, wind_only.initial_links = {}, {}, []
+    plan = c_host.write_plan(tmp_path / "plan.txt", wind_only, {"WindAtmosphere": pythonfmu_wind},
+                             stop_time=1.0, tstate=True)
+    r = c_host.run_host(host, "run", plan)
+    assert r.returncode == 3 and "undefined symbol" in r.stderr
+    r = c_host.run_host(host, "run", plan, env=host_env().environ(c_host.clean_env()))
+    assert "done" in r.stdout, r.stdout[-2000:] + r.stderr[-2000:]
+    (_tag, _unit, first, last), = [ln.split() for ln in r.stdout.splitlines() if ln.startswith("tstate ")]
+    assert int(last) > int(first) + 100                 # about 3 new thread states per step
 
 
 def test_print_host_env_gives_shell_exports():
@@ -88,6 +273,20 @@ def test_print_host_env_gives_shell_exports():
     print_host_env(buf)
     lines = buf.getvalue().splitlines()
     exports = {ln.split("=", 1)[0][len("export "):]: ln for ln in lines if ln.startswith("export ")}
+    if host_env().libpython is None:
+        assert not exports
+        return
     assert set(exports) == {"LD_PRELOAD", "PYTHONHOME", "PYTHONPATH"}
     assert str(host_env().libpython) in exports["LD_PRELOAD"]
     assert host_env().libpython.name.startswith("libpython3")
+
+
+def test_the_fmus_carry_the_projects_binary(built_fmus):
+    from parafoil_cosim.fmus.native_build import BINARY_NAME, HERE
+    binary = (HERE / "native" / BINARY_NAME).read_bytes()
+    for model in MODELS:
+        with zipfile.ZipFile(built_fmus[model]) as zf:
+            assert zf.read(f"binaries/linux64/{model}.so") == binary
+            names = set(zf.namelist())
+        assert {"resources/pfc-fmi2-bridge.py", "resources/python-probe.py", "resources/python.txt",
+                "resources/python-requires.txt", "resources/python-built-with.txt"} <= names

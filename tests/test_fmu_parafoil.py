@@ -434,17 +434,16 @@ def test_corrupted_state_is_rejected_with_a_message_and_the_fmu_survives(fmu):
         data = bytearray(host.fmu.serializeFMUState(good_state))
         data[-3] ^= 0x20
         h_before = host.get("h")
-        bad = host.fmu.deSerializeFMUstate(bytes(data))
-        host.fmu.setFMUState(bad)
-        assert any("rejected state" in m and "checksum" in m for m in host.errors())
-        assert host.get("h") == h_before                            # kept its state
         with pytest.raises(FMICallException) as exc:
-            host.fmu.doStep(0.05, 0.01)
-        assert exc.value.status == FMI_DISCARD
-        host.fmu.setFMUState(good_state)                            # a valid state revives it
-        host.fmu.doStep(0.05, 0.01)
-        for s in (good_state, bad):
-            host.fmu.freeFMUState(s)
+            host.fmu.deSerializeFMUstate(bytes(data))
+        assert exc.value.status == FMI_ERROR
+        assert any("not a state of this FMU" in m and "checksum" in m for m in host.errors())
+        assert host.get("h") == h_before                            # kept its state
+        host.fmu.doStep(0.05, 0.01)                                 # and steps on
+        assert host.get("h") < h_before
+        host.fmu.setFMUState(good_state)                            # the good state restores
+        assert host.get("h") == h_before
+        host.fmu.freeFMUState(good_state)
 
 
 @pytest.mark.parametrize("name, value, text", [
@@ -572,7 +571,9 @@ def test_untrimmed_start_is_the_documented_simple_state(fmu):
 
 def test_invalid_parameter_fails_initialization_and_every_step_says_why(fmu):
     with Host(fmu) as host:
-        host.init(mu=0.7)
+        with pytest.raises(FMICallException) as exc:              # exitInitializationMode says so
+            host.init(mu=0.7)
+        assert exc.value.status == FMI_ERROR
         assert any("mu = 0.7" in m and "[-0.5, 0.5]" in m for m in host.errors())
         for _ in range(2):
             with pytest.raises(FMICallException) as exc:
@@ -583,7 +584,9 @@ def test_invalid_parameter_fails_initialization_and_every_step_says_why(fmu):
 
 def test_missing_vehicle_file_is_reported(fmu, tmp_path):
     with Host(fmu) as host:
-        host.init(vehicle_file=str(tmp_path / "nope.toml"))
+        with pytest.raises(FMICallException) as exc:
+            host.init(vehicle_file=str(tmp_path / "nope.toml"))
+        assert exc.value.status == FMI_ERROR
         assert any("nope.toml" in m and "does not exist" in m for m in host.errors())
 
 
@@ -608,15 +611,15 @@ def test_fixed_parameter_is_refused_while_stepping(fmu):
     with Host(fmu) as host:
         host.init()
         run(host, 2)
-        host.set(mu=0.2)
+        with pytest.raises(FMICallException) as exc:                 # the call reports the refusal
+            host.set(mu=0.2)
+        assert exc.value.status == FMI_DISCARD
         assert any("parameter mu is fixed" in m for m in host.errors())
-        with pytest.raises(FMICallException):
-            host.fmu.doStep(0.02, 0.01)                              # the refusal is reported
-        host.fmu.doStep(0.02, 0.01)
-        host.fmu.setInteger(host.vr("n_substeps"), [5])               # fixed as well (component)
+        host.fmu.doStep(0.02, 0.01)                                  # and the FMU steps on
+        with pytest.raises(FMICallException) as exc:
+            host.fmu.setInteger(host.vr("n_substeps"), [5])           # fixed as well (component)
+        assert exc.value.status == FMI_DISCARD
         assert "parameter n_substeps is fixed" in host.errors()[-1]
-        with pytest.raises(FMICallException):
-            host.fmu.doStep(0.03, 0.01)
         host.fmu.doStep(0.03, 0.01)
         assert host.fmu.getInteger(host.vr("n_substeps")) == [1]
         assert host.fmu.getReal(host.vr("mu")) == [MU9]

@@ -73,6 +73,8 @@ def _cmd_run(args) -> int:
 
     scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop,
                                                            output_interval=args.output_interval)
+    if args.coupling is not None:
+        scenario.system.coupling = args.coupling
     try:
         summary = run_scenario(scenario, Path(args.out), backend=args.backend, fmu_dir=args.fmus,
                                progress=None if not args.no_progress else False)
@@ -84,7 +86,8 @@ def _cmd_run(args) -> int:
     for s in runs:
         name = s["scenario"] + (f" [{s['variant']}]" if s.get("variant") else "")
         line = (f"{name}: {s['stop_reason']} at t = {s['final_time']:.2f} s, flight computed in "
-                f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.0f}x real time, {args.backend} backend)")
+                f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.0f}x real time, {args.backend} backend, "
+                f"{scenario.system.coupling} coupling)")
         print(line)
         td = s.get("touchdown")
         if td:
@@ -110,16 +113,47 @@ def _cmd_scenarios(args) -> int:
 def _cmd_export_ssp(args) -> int:
     from .runner import ensure_fmus
     from .scenarios import load_scenario
-    from .system import export_ssp
+    from .system import export_ssp, ssp_component_names, ssp_name, ssp_strings_left_out
 
-    scenario = load_scenario(args.scenario).with_overrides(args.set)
-    fmus = ensure_fmus(args.fmus, sorted(set(scenario.system.components.values())))
-    out = export_ssp(scenario.system, fmus, Path(args.out), scenario.parameters)
-    print(f"{out}: system {scenario.system.name!r} with the parameters of scenario {scenario.name!r}")
+    scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop)
+    system = scenario.system
+    # the names first: a system that cannot be exported fails before any FMU is built
+    renamed = {system.name: ssp_name(system.name, "system name")}
+    renamed.update(ssp_component_names(system))
+    renamed = {a: b for a, b in renamed.items() if a != b}
+    fmus = ensure_fmus(args.fmus, sorted(set(system.components.values())))
+    out = export_ssp(system, fmus, Path(args.out), scenario.parameters, step=scenario.step,
+                     stop_time=scenario.stop_time, scenario=scenario.name, schedules=scenario.schedules,
+                     stop_below=scenario.stop_below)
+    print(f"{out}: system {system.name!r} with the parameters of scenario {scenario.name!r}, step "
+          f"{scenario.step:g} s, stop time {scenario.stop_time:g} s")
+    note = "parafoil-cosim export-ssp: note:"
+    if renamed:
+        print(f"{note} SSP names are identifiers: " + ", ".join(f"{a!r} -> {b!r}" for a, b in renamed.items()),
+              file=sys.stderr)
+    for s in ssp_strings_left_out(system, fmus, scenario.parameters):
+        if s.lost:
+            print(f"parafoil-cosim export-ssp: warning: {s.instance}.{s.name} = {s.value!r} is not in the "
+                  f"SSP (OMSimulator takes no String values): other tools run the FMU's start value "
+                  f"{s.start!r}", file=sys.stderr)
+    for ref in scenario.schedules:
+        print(f"{note} the schedule of {ref} is not in the SSP (SSP 1.0 has no input schedules): "
+              f"other tools hold the input at its start value", file=sys.stderr)
+    if scenario.variants:
+        print(f"{note} scenario {scenario.name!r} has variants: the SSP binds its base parameters",
+              file=sys.stderr)
+    if scenario.stop_below:
+        print(f"{note} the stop condition {scenario.stop_below[0]} < {scenario.stop_below[1]:g} is not in the "
+              f"SSP: other tools run to the stop time", file=sys.stderr)
+    if system.coupling != "jacobi":
+        print(f"{note} OMSimulator and libcosim step every unit from the previous outputs (Jacobi); "
+              f"`parafoil-cosim run --coupling jacobi` computes what they do", file=sys.stderr)
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .system import COUPLINGS
+
     p = argparse.ArgumentParser(
         prog="parafoil-cosim",
         description="Guided parafoil-payload co-simulation: 9-DOF dynamics, wind/atmosphere, "
@@ -165,6 +199,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "wired in Python, the reference for co-simulation error and FMU overhead")
     r.add_argument("--fmus", default=None, metavar="DIR",
                    help="folder with the FMUs (built there if missing); default: a per-version cache")
+    r.add_argument("--coupling", choices=COUPLINGS, default=None,
+                   help="gauss-seidel: each unit sees the outputs of the units before it in the system's "
+                        "order at t; jacobi: every unit sees the outputs of t (the controller's command "
+                        "arrives one step late), what OMSimulator and libcosim compute "
+                        "(default: the system's, gauss-seidel)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
@@ -173,12 +212,20 @@ def build_parser() -> argparse.ArgumentParser:
     sc.set_defaults(func=_cmd_scenarios)
 
     e = sub.add_parser("export-ssp", help="export the system as an SSP file",
-                       description="Write the system (FMUs, connections, a scenario's parameters) as "
-                                   "an SSP 1.0 archive another tool can load.")
+                       description="Write the system (FMUs, connections, a scenario's parameters, stop "
+                                   "time and step) as an SSP 1.0 archive that OMSimulator, libcosim and "
+                                   "FMPy import as written. Names become identifiers (parafoil-ndi -> "
+                                   "parafoil_ndi); String connectors and values are left out (the FMUs' "
+                                   "start values apply), and so are input schedules and the stop "
+                                   "condition, which SSP 1.0 cannot express: each is noted in the file.")
     e.add_argument("--out", required=True, metavar="FILE", help="SSP file to write, e.g. system.ssp")
     e.add_argument("--scenario", default=None, help="scenario whose parameters to bind (default "
                                                    "heading-tracking)")
     e.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE")
+    e.add_argument("--step", type=finite_float, default=None, metavar="H",
+                   help="communication step in s (default: the scenario's, 0.01)")
+    e.add_argument("--stop", type=finite_float, default=None, metavar="T",
+                   help="stop time in s (default: the scenario's)")
     e.add_argument("--fmus", default=None, metavar="DIR", help="folder with the FMUs")
     e.set_defaults(func=_cmd_export_ssp)
 

@@ -1,6 +1,6 @@
 """The three FMUs (Parafoil9DOF, WindAtmosphere, NDIController) together: interfaces generated
 from `models.components`, validation, the closed loop through the master against the direct
-backend, the seed's qualitative results through the FMUs, FMU state, failures, SSP export.
+backend, the seed's qualitative results through the FMUs, FMU state, failures (the SSP export: test_ssp.py).
 
 All FMUs come from the session fixture `built_fmus` (built once). Figures:
 
@@ -20,13 +20,12 @@ import math
 import subprocess
 import sys
 import textwrap
-import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from parafoil_cosim.fmus import common
@@ -38,9 +37,9 @@ from parafoil_cosim.models.dynamics import STATE_NAMES
 from parafoil_cosim.orchestration.master import CoSimError, StopWhen, run
 from parafoil_cosim.orchestration.runner import run_scenario
 from parafoil_cosim.orchestration.scenarios import load_scenario
-from parafoil_cosim.orchestration.system import export_ssp, load_system
+from parafoil_cosim.orchestration.system import load_system
 
-from test_fmu_parafoil import FMI_DISCARD, Host  # noqa: E402  (tests/ is on sys.path)
+from test_fmu_parafoil import FMI_DISCARD, FMI_ERROR, Host  # noqa: E402  (tests/ is on sys.path)
 
 MODELS = ("Parafoil9DOF", "WindAtmosphere", "NDIController")
 SLAVES = {"Parafoil9DOF": Parafoil9DOF, "WindAtmosphere": WindAtmosphere, "NDIController": NDIController}
@@ -151,7 +150,9 @@ def test_string_and_integer_parameters_in_initialization_mode(built_fmus):
 
 def test_an_unknown_profile_fails_initialization_with_the_reason(built_fmus):
     with Host(built_fmus["WindAtmosphere"], "w") as host:
-        host.init(profile="hurricane")
+        with pytest.raises(FMICallException) as failed:      # exitInitializationMode reports it
+            host.init(profile="hurricane")
+        assert failed.value.status == FMI_ERROR
         assert any("initialization failed" in m and "hurricane" in m for m in host.errors()), host.errors()
 
 
@@ -506,27 +507,3 @@ def test_inputs_and_tunable_parameters_are_written_through_to_the_component():
     assert any("step size" in m.msg for m in s.log_queue)
     assert s.do_step(0.5, 0.5) is True and s.get_real([s._VR["y"]]) == [13.0]
 
-
-# ----- SSP ----------------------------------------------------------------------------------------------
-
-def test_export_ssp_lists_the_three_components_the_connections_and_the_fmus(built_fmus, tmp_path):
-    system = load_system("default")
-    out = export_ssp(system, built_fmus, tmp_path / "parafoil.ssp",
-                     parameters={"wind": {"profile": "A", "seed": 3}, "controller": {"mode": 2}})
-    with zipfile.ZipFile(out) as z:
-        names = set(z.namelist())
-        ssd = ET.fromstring(z.read("SystemStructure.ssd"))
-        fmu_bytes = {m: z.read(f"resources/{m}.fmu") for m in MODELS}
-    assert {"SystemStructure.ssd"} | {f"resources/{m}.fmu" for m in MODELS} <= names
-    for m in MODELS:
-        assert fmu_bytes[m] == Path(built_fmus[m]).read_bytes()
-    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
-    comps = {c.get("name"): c for c in ssd.iterfind(".//ssd:Component", ns)}
-    assert {n: c.get("source") for n, c in comps.items()} == {
-        "wind": "resources/WindAtmosphere.fmu", "controller": "resources/NDIController.fmu",
-        "parafoil": "resources/Parafoil9DOF.fmu"}
-    conns = {(f"{c.get('startElement')}.{c.get('startConnector')}", f"{c.get('endElement')}.{c.get('endConnector')}")
-             for c in ssd.iterfind(".//ssd:Connection", ns)}
-    assert conns == set(system.connections) and len(conns) >= 30
-    connectors = {c.get("name") for c in comps["controller"].iterfind(".//ssd:Connector", ns)}
-    assert connectors == {v.name for v in components.ControllerComponent.VARIABLES}

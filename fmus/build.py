@@ -59,12 +59,10 @@ class FmuSpec:
 
 
 FMU_SPECS: dict[str, FmuSpec] = {
-    "Parafoil9DOF": FmuSpec("Parafoil9DOF", "parafoil9dof.py", "pfc_parafoil9dof", needs_vehicle=True,
-                            requires=("numpy", "scipy")),
-    "WindAtmosphere": FmuSpec("WindAtmosphere", "wind_atmosphere.py", "pfc_windatmosphere",
-                              requires=("numpy", "scipy")),
-    "NDIController": FmuSpec("NDIController", "ndi_controller.py", "pfc_ndicontroller", needs_vehicle=True,
-                             requires=("numpy", "scipy")),
+    "Parafoil9DOF": FmuSpec("Parafoil9DOF", "parafoil9dof.py", "pfc_parafoil9dof", needs_vehicle=True),
+    # the Dryden turbulence draws from numpy's seeded PCG64 (and saves its state)
+    "WindAtmosphere": FmuSpec("WindAtmosphere", "wind_atmosphere.py", "pfc_windatmosphere", requires=("numpy",)),
+    "NDIController": FmuSpec("NDIController", "ndi_controller.py", "pfc_ndicontroller", needs_vehicle=True),
 }
 
 PYTHON_TXT = """\
@@ -309,16 +307,16 @@ def _cmd_build(args) -> int:
         return 2
     for p in paths:
         print(f"{p}  ({p.stat().st_size / 1024:.0f} kB)")
-    print(f"built {len(paths)} FMU(s) in {time.perf_counter() - t0:.1f} s; "
-          f"C/C++ hosts: see `parafoil-cosim fmu-env`")
+    print(f"built {len(paths)} FMU(s) in {time.perf_counter() - t0:.1f} s")
     return 0
 
 
 def add_build_subcommand(subparsers) -> None:
     """Add `build --out DIR [--fmu NAME ...] [--vehicle FILE]` to an argparse subparsers object."""
     p = subparsers.add_parser("build", help="build the FMUs",
-                              description="Build the co-simulation FMUs (self-contained pythonfmu "
-                                          "FMUs; the host needs Python with numpy and scipy).")
+                              description="Build the co-simulation FMUs (self-contained Python FMUs: "
+                                          "the host needs a CPython >= 3.10 with a shared libpython; the "
+                                          "wind FMU also numpy).")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--fmu", action="append", choices=sorted(FMU_SPECS), metavar="NAME",
                    help=f"FMU to build (repeatable; default all: {', '.join(FMU_SPECS)})")

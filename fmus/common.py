@@ -270,7 +270,7 @@ class AdapterBase(Fmi2Slave):
         "canGetAndSetFMUstate": "true",
         "canSerializeFMUstate": "true",
         "canNotUseMemoryManagementFunctions": "true",
-        "needsExecutionTool": "true",   # Python with numpy and scipy
+        "needsExecutionTool": "true",   # a Python (resources/python-requires.txt: its modules)
     }
     generation_tool: ClassVar[str] = "parafoil-cosim"
 
@@ -854,30 +854,27 @@ def component_variables(component_cls, fmi: Optional[dict] = None) -> tuple[Var,
     return tuple(out)
 
 
-_PACKAGES: dict = {}
-
-
-def import_package(package: str) -> dict:
-    """Import every module of `package` now and return them by short name.
+def import_package(package: str, modules) -> dict:
+    """Import the modules `modules` of `package` now (with what they import) and return every
+    module of the package then loaded, by short name.
 
     An FMU's bundled code must be imported while its extraction folder exists: hosts
     delete the folder after use (fmpy's simulate_fmu does), while the modules stay in
     sys.modules for the next instance; a module imported lazily later would not be found.
-    The first call's result is kept: pythonfmu 0.7 executes the slave script again at
-    every fmi2Instantiate (to find the slave class), possibly after the folder the
-    package was imported from is gone.
+    So `modules` lists every module the FMU uses, also those its code imports inside
+    functions, and nothing more: what an FMU imports is what its host's Python must have
+    (the wind model needs numpy, the plant and the controller only the standard library).
+    Importing again is a lookup in sys.modules: pythonfmu 0.7 executes the slave script again
+    at every fmi2Instantiate, possibly after the folder the package was imported from is gone.
     """
-    mods = _PACKAGES.get(package)
-    if mods is None:
-        import importlib
-        import pkgutil
+    import importlib
 
-        pkg = importlib.import_module(package)
-        mods = {}
-        for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda m: m.name):
-            mods[info.name] = importlib.import_module(f"{package}.{info.name}")
-        _PACKAGES[package] = mods
-    return dict(mods)
+    importlib.import_module(package)
+    for name in modules:
+        importlib.import_module(f"{package}.{name}")
+    prefix = package + "."
+    return {name[len(prefix):]: m for name, m in list(sys.modules.items())
+            if name.startswith(prefix) and "." not in name[len(prefix):]}
 
 
 def _tuple_getter(names):

@@ -85,12 +85,10 @@ def describe(exc):
         top = exc.name.split(".")[0]
         version = "%d.%d.%d" % sys.version_info[:3]
         exe = sys.executable or "python3"
+        whose = "started by the FMU" if EMBEDDED_BY_FMU else "the host's own"
+        text += (f". This FMU needs the module {top!r}, which the Python running it ({exe}, {version}, "
+                 f"{whose}) does not have: install it there ({exe} -m pip install {top})")
         if EMBEDDED_BY_FMU:
-            how = (f"install it there ({exe} -m pip install {top}) or choose another "
-                   f"interpreter with {PYTHON_VARIABLE}=/path/to/python3")
-        else:
-            how = (f"the FMU runs in the host's own Python ({exe}, {version}); install {top} "
-                   f"there ({exe} -m pip install {top})")
-        text += f". This FMU needs the module {top!r}, which the Python running it ({exe}, " \
-                f"{version}) does not have: {how}."
+            text += f" or choose another interpreter with {PYTHON_VARIABLE}=/path/to/python3"
+        text += "."
     return text

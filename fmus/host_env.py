@@ -7,11 +7,11 @@ starts that one, and Python itself reads PYTHONHOME and PYTHONPATH), and FMUs bu
 C compiler was available, which carry pythonfmu's binary: it links no libpython and uses
 the interpreter already in the process. Such a C/C++ host must
 
-* preload the shared libpython of a Python that has numpy and scipy
+* preload the shared libpython of a Python that has numpy (for the wind FMU)
   (``LD_PRELOAD=<LIBDIR>/<INSTSONAME>``, e.g. ``libpython3.11.so.1.0``), otherwise
   loading the FMU fails with ``undefined symbol: _Py_NoneStruct``;
 * point the embedded interpreter at its standard library (``PYTHONHOME`` =
-  ``sys.base_prefix``) and at the site-packages holding numpy and scipy
+  ``sys.base_prefix``) and at the site-packages holding numpy
   (``PYTHONPATH``; a virtual environment is not found through PYTHONHOME);
 * pass the resource location as a ``file:///...`` URI (three slashes);
 * instantiate with loggingOn = true to receive the FMUs' error messages.
@@ -80,9 +80,9 @@ def find_libpython() -> Optional[Path]:
 
 
 def _site_dirs() -> tuple[str, ...]:
-    """Folders holding numpy and scipy, then this environment's site-packages."""
+    """The folder holding numpy, then this environment's site-packages."""
     dirs: list[str] = []
-    for mod in ("numpy", "scipy"):
+    for mod in ("numpy",):
         try:
             m = __import__(mod)
         except ImportError:

@@ -24,7 +24,8 @@ import importlib
 _BUILD = {"package": "parafoil_cosim.models", "common": "parafoil_cosim.fmus.common", "tag": "source"}
 
 _common = importlib.import_module(_BUILD["common"])
-models = _common.import_package(_BUILD["package"])      # all of it, now: see import_package
+# every module the FMU uses, now (see import_package): what the host needs follows from these
+models = _common.import_package(_BUILD["package"], ("components", "wind", "atmosphere", "turbulence"))
 components = models["components"]
 DefaultExperiment = importlib.import_module("pythonfmu.default_experiment").DefaultExperiment
 

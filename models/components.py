@@ -60,6 +60,21 @@ def _angle(unit):
     return "deg" if unit == "rad" else ("deg/s" if unit == "rad/s" else None)
 
 
+class _DeclaredOnFirstUse:
+    """A class attribute built on first access: the wind's declarations need `models.wind`,
+    which needs numpy (its turbulence generator), and importing this module must not, so that
+    the plant and controller run on the standard library alone."""
+
+    def __init__(self, build):
+        self._build = build
+        self._value = None
+
+    def __get__(self, obj, owner=None):
+        if self._value is None:
+            self._value = self._build()
+        return self._value
+
+
 class Component:
     """Base class: holds the variable values by name and checks what is set."""
 
@@ -233,7 +248,7 @@ class ParafoilComponent(Component):
         da, ds, wn, we, wd, rho = u
         if val["start_trimmed"]:
             tr = trim(da, ds, vehicle=vehicle, rho=rho)
-            x = tr.state(val["x0_n"], val["y0_e"], val["h0"], val["psi0"]).tolist()
+            x = tr.state_list(val["x0_n"], val["y0_e"], val["h0"], val["psi0"])
         else:
             psi = val["psi0"]
             x = [val["x0_n"], val["y0_e"], val["h0"], 0.0, 0.0, psi, 0.0, 0.0, psi,
@@ -242,7 +257,7 @@ class ParafoilComponent(Component):
         x[15] += wn
         x[16] += we
         x[17] += wd
-        self.x = check_state(x, f"{self.MODEL_NAME} initial state").tolist()
+        self.x = check_state(x, f"{self.MODEL_NAME} initial state")
         self._publish()
         super().initialize(t0)
 
@@ -253,9 +268,9 @@ class ParafoilComponent(Component):
 
     def derived(self) -> dict:
         """alpha_p, beta_p, V_a, gamma, ground speed and joint force at the current state."""
-        from .dynamics import solve_system
+        from .dynamics import solve_system_tuple
         val = self.values
-        sol = solve_system(self.x, [val[n] for n in self.INPUTS], self.params)
+        sol = solve_system_tuple(self.x, [val[n] for n in self.INPUTS], self.params)
         un, ve, wd = self.x[15], self.x[16], self.x[17]
         gs = math.hypot(un, ve)
         return {"alpha_p": sol.alpha_p, "beta_p": sol.beta_p, "V_a": sol.V_a,
@@ -349,7 +364,7 @@ class WindComponent(Component):
     """Wind and atmosphere at the vehicle (models.wind, models.atmosphere)."""
 
     MODEL_NAME = "WindAtmosphere"
-    VARIABLES = _wind_variables()
+    VARIABLES = _DeclaredOnFirstUse(_wind_variables)   # a tuple of Var, like the others'
 
     def __init__(self):
         super().__init__()

@@ -279,7 +279,7 @@ def nominal_effectiveness(vehicle: Vehicle, rho: float = 1.225) -> float:
     """r_odd = a12 B_delta_a [rad/s^2 per unit delta_a] in the vehicle's trimmed straight glide."""
     from .trim import trim
     tr = trim(0.0, 0.0, vehicle=vehicle, rho=rho)
-    ya = yaw_acceleration_affine(tr.state(0.0, 0.0, 1000.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0, rho),
+    ya = yaw_acceleration_affine(tr.state_list(0.0, 0.0, 1000.0, 0.0), (0.0, 0.0, 0.0, 0.0, 0.0, rho),
                                  model_params(vehicle))
     return ya.r_odd
 

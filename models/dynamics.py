@@ -39,6 +39,11 @@ interface). That source is compiled by Cython at install time for speed (``COMPI
 runs as plain Python with ``math`` where no compiler was available, and is loaded a
 second time with ``cmath`` for complex-step derivatives (exact Jacobians for trim,
 linearisation and the NDI).
+
+Nothing here needs numpy at import or on the FMUs' path (`rhs_tuple`, `solve_system_tuple`,
+`yaw_acceleration_affine`, `check_state`, `model_params`); the helpers that return arrays
+for the analyses (`rhs`, `solve_system`, `system_matrices`, `rhs_jacobian`) import it when
+called.
 """
 
 from __future__ import annotations
@@ -49,13 +54,15 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
-
-import numpy as np
+from typing import TYPE_CHECKING, NamedTuple
 
 from . import eq4 as _eq4
 from .errors import ModelInputError
+from .numerics import inv, matmul
 from .vehicle import Vehicle
+
+if TYPE_CHECKING:                   # numpy only for the array-returning analysis helpers
+    import numpy as np
 
 STATE_NAMES = (
     "x_n", "y_e", "h",
@@ -108,13 +115,13 @@ def model_params(vehicle: Vehicle) -> ModelParams:
     # enclosed air treated as a uniform box of the canopy's dimensions, per unit density
     j_air = (v.V_air / 12.0 * (v.b ** 2 + v.t ** 2), v.V_air / 12.0 * (v.c ** 2 + v.t ** 2),
              v.V_air / 12.0 * (v.b ** 2 + v.c ** 2))
-    Ib = np.array(v.I_b, dtype=float)
-    Ibi = np.linalg.inv(Ib)
+    Ibi = inv(v.I_b)
     rb = v.r_cb
-    S_cb = np.array([[0.0, -rb[2], rb[1]], [rb[2], 0.0, -rb[0]], [-rb[1], rb[0], 0.0]])
+    S_cb = ((0.0, -rb[2], rb[1]), (rb[2], 0.0, -rb[0]), (-rb[1], rb[0], 0.0))
     # K_b = 1 - m_b S(r_cb) I_b^-1 S(r_cb): symmetric (S antisymmetric, I_b symmetric)
-    Kb = np.eye(3) - v.m_b * S_cb @ Ibi @ S_cb
-    Kb = 0.5 * (Kb + Kb.T)
+    SIS = matmul(matmul(S_cb, Ibi), S_cb)
+    Kb = [[(1.0 if i == j else 0.0) - v.m_b * SIS[i][j] for j in range(3)] for i in range(3)]
+    Kb = [[0.5 * (Kb[i][j] + Kb[j][i]) for j in range(3)] for i in range(3)]
     tb = v.tables
     # one flat tuple of scalars: a single unpack gives the hot path all its locals
     packed = (
@@ -124,9 +131,9 @@ def model_params(vehicle: Vehicle) -> ModelParams:
         v.S_b * v.CD_b, v.S_p, v.b, v.c, v.K_yaw, v.C_yaw,
         v.CL_da, v.CD_da, v.Cm_da, v.CY_beta, v.CY_r, v.CY_da,
         v.Cl_beta, v.Cl_p, v.Cl_r, v.Cl_da, v.Cm_q, v.Cn_beta, v.Cn_p, v.Cn_r, v.Cn_da,
-        *(float(e) for e in Ibi.ravel()),
-        float(Kb[0, 0]), float(Kb[0, 1]), float(Kb[0, 2]), float(Kb[1, 1]), float(Kb[1, 2]),
-        float(Kb[2, 2]),
+        *(float(e) for row in Ibi for e in row),
+        float(Kb[0][0]), float(Kb[0][1]), float(Kb[0][2]), float(Kb[1][1]), float(Kb[1][2]),
+        float(Kb[2][2]),
         tuple(map(float, tb.alpha)), tuple(tuple(map(float, r)) for r in tb.CL),
         tuple(tuple(map(float, r)) for r in tb.CD), tuple(tuple(map(float, r)) for r in tb.Cm),
     )
@@ -170,44 +177,61 @@ _rhs_complex = _eq4_complex.rhs
 _evaluate = _eq4.evaluate
 
 
-def rhs(t: float, x, u, params: ModelParams) -> np.ndarray:
+def rhs(t: float, x, u, params: ModelParams) -> "np.ndarray":
     """x_dot = f(t, x, u, params) for the 18 states; u = (delta_a, delta_s, wind_n, wind_e, wind_d, rho).
 
-    No input checking here (it is the hot path): use `check_inputs` at the boundaries.
+    A numpy array (for the analyses; imports numpy). No input checking here (it is the hot
+    path): use `check_inputs` at the boundaries.
     """
+    import numpy as np
     return np.array(_rhs_real(t, x, u, params))
 
 
 def rhs_tuple(t, x, u, params: ModelParams) -> tuple:
-    """Like `rhs` but returns a tuple of floats (for integrators working on lists)."""
+    """Like `rhs` but returns a sequence of floats (for integrators working on lists; no numpy)."""
     return _rhs_real(t, x, u, params)
 
 
 class SystemSolution(NamedTuple):
-    """Everything eq. 4 gives at one state: accelerations, joint force and air data."""
+    """Everything eq. 4 gives at one state: accelerations, joint force and air data.
 
-    omega_b_dot: np.ndarray   # payload angular acceleration, payload axes [rad/s^2]
-    omega_p_dot: np.ndarray   # canopy angular acceleration, canopy axes [rad/s^2]
-    V_c_dot: np.ndarray       # acceleration of C, NED [m/s^2]
-    F_c: np.ndarray           # force of the payload on the canopy through the links, NED [N]
-    alpha_p: float            # canopy angle of attack [rad]
-    beta_p: float             # canopy sideslip [rad]
-    V_a: float                # canopy airspeed at the aerodynamic centre [m/s]
-    F_canopy_aero: np.ndarray  # canopy aerodynamic force, canopy axes [N]
-    F_payload_aero: np.ndarray  # payload drag, payload axes [N]
+    The 3-vectors are numpy arrays from `solve_system`, tuples of floats from
+    `solve_system_tuple` (the FMUs' path, without numpy).
+    """
+
+    omega_b_dot: "np.ndarray"   # payload angular acceleration, payload axes [rad/s^2]
+    omega_p_dot: "np.ndarray"   # canopy angular acceleration, canopy axes [rad/s^2]
+    V_c_dot: "np.ndarray"       # acceleration of C, NED [m/s^2]
+    F_c: "np.ndarray"           # force of the payload on the canopy through the links, NED [N]
+    alpha_p: float              # canopy angle of attack [rad]
+    beta_p: float               # canopy sideslip [rad]
+    V_a: float                  # canopy airspeed at the aerodynamic centre [m/s]
+    F_canopy_aero: "np.ndarray"   # canopy aerodynamic force, canopy axes [N]
+    F_payload_aero: "np.ndarray"  # payload drag, payload axes [N]
+
+
+def solve_system_tuple(x, u, params: ModelParams) -> SystemSolution:
+    """Assemble and solve eq. 4; the accelerations, the joint force and air data, its vectors
+    as tuples of floats."""
+    z, aux = _evaluate(x, u, params.packed, _eq4.SOLUTION)
+    z = tuple(z)
+    alpha, beta, V, fa, fb = aux
+    return SystemSolution(z[Z_OMEGA_B], z[Z_OMEGA_P], z[Z_VC], z[Z_FC], alpha, beta, V,
+                          tuple(fa), tuple(fb))
 
 
 def solve_system(x, u, params: ModelParams) -> SystemSolution:
-    """Assemble and solve eq. 4; returns the accelerations, the joint force and air data."""
-    z, aux = _evaluate(x, u, params.packed, _eq4.SOLUTION)
-    z = np.array(z)
-    alpha, beta, V, fa, fb = aux
-    return SystemSolution(z[Z_OMEGA_B], z[Z_OMEGA_P], z[Z_VC], z[Z_FC], alpha, beta, V,
-                          np.array(fa), np.array(fb))
+    """`solve_system_tuple` with the vectors as numpy arrays (for the analyses; imports numpy)."""
+    import numpy as np
+    s = solve_system_tuple(x, u, params)
+    return s._replace(omega_b_dot=np.array(s.omega_b_dot), omega_p_dot=np.array(s.omega_p_dot),
+                      V_c_dot=np.array(s.V_c_dot), F_c=np.array(s.F_c),
+                      F_canopy_aero=np.array(s.F_canopy_aero), F_payload_aero=np.array(s.F_payload_aero))
 
 
 def system_matrices(x, u, params: ModelParams):
     """(A, B) of eq. 4 as numpy arrays at state x and input u (for analyses and tests)."""
+    import numpy as np
     A, B, _kin, _aux = _evaluate(x, u, params.packed, _eq4.MATRICES)
     return np.array(A).reshape(12, 12), np.array(B)
 
@@ -242,8 +266,9 @@ def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     return YawAffine(*_evaluate(x, u, params.packed, _eq4.YAW_AFFINE))
 
 
-def rhs_jacobian(t, x, u, params: ModelParams, wrt: str = "x", h: float = 1e-30) -> np.ndarray:
-    """Exact Jacobian d f / d x (18x18) or d f / d u (18x6) by complex step."""
+def rhs_jacobian(t, x, u, params: ModelParams, wrt: str = "x", h: float = 1e-30) -> "np.ndarray":
+    """Exact Jacobian d f / d x (18x18) or d f / d u (18x6) by complex step (a numpy array)."""
+    import numpy as np
     x = np.asarray(x, dtype=float)
     u = np.asarray(u, dtype=float)
     base = x if wrt == "x" else u
@@ -284,15 +309,34 @@ def check_inputs(u, where: str = "input") -> tuple:
     return tuple(out)
 
 
-def check_state(x, where: str = "state") -> np.ndarray:
-    """Validate an 18-state vector: finite, pitch angles away from +-90 deg."""
-    arr = np.asarray(x, dtype=float)
-    if arr.shape != (N_STATES,):
-        raise ModelInputError(f"{where}: expected {N_STATES} states {STATE_NAMES}, got shape {arr.shape}")
-    bad = np.flatnonzero(~np.isfinite(arr))
-    if bad.size:
-        i = int(bad[0])
-        raise ModelInputError(f"{where}: {STATE_NAMES[i]} = {arr[i]} is not finite")
+def _shape(x) -> tuple:
+    """The shape of a (nested) sequence as numpy would report it (for error messages)."""
+    shape = []
+    while not isinstance(x, (str, bytes)):
+        try:
+            n = len(x)
+        except TypeError:
+            break
+        shape.append(n)
+        if not n:
+            break
+        x = x[0]
+    return tuple(shape)
+
+
+def check_state(x, where: str = "state") -> list:
+    """Validate an 18-state vector: finite, pitch angles away from +-90 deg; a list of floats."""
+    if _shape(x) != (N_STATES,):
+        raise ModelInputError(f"{where}: expected {N_STATES} states {STATE_NAMES}, got shape {_shape(x)}")
+    arr = []
+    for name, v in zip(STATE_NAMES, x):
+        try:
+            arr.append(float(v))
+        except (TypeError, ValueError):
+            raise ModelInputError(f"{where}: {name} = {v!r} is not a number") from None
+    for i, v in enumerate(arr):
+        if not math.isfinite(v):
+            raise ModelInputError(f"{where}: {STATE_NAMES[i]} = {v} is not finite")
     for name in ("theta_p", "theta_b"):
         th = arr[IDX[name]]
         if abs(math.cos(th)) < 1e-6:

@@ -340,7 +340,7 @@ def calibrate_uturn(vehicle=None, ndi_config=None, rho: float = 1.225, delta_s: 
     ctl = NDIController(ndi_config, v)
     params = model_params(v)
     tr = trim(0.0, delta_s, vehicle=v, rho=rho)
-    x0 = [float(q) for q in tr.state(0.0, 0.0, 1000.0, 0.0)]
+    x0 = tr.state_list(0.0, 0.0, 1000.0, 0.0)
     x = x0
     wind = (0.0, 0.0, 0.0)
     k_done = None

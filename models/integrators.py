@@ -3,15 +3,14 @@
 Classic 4th-order Runge-Kutta with the inputs held constant over a step (zero-order
 hold, as a co-simulation slave sees them). `integrate_step` advances one communication
 step of size h with n_sub RK4 sub-steps. The state is carried as a list of floats: on
-an 18-vector, list arithmetic is cheaper than numpy's per-call overhead.
+an 18-vector, list arithmetic is cheaper than numpy's per-call overhead, and the FMUs need
+no numpy (only `simulate`, which returns arrays for the analyses, imports it).
 """
 
 from __future__ import annotations
 
 import math
 from typing import Callable, Sequence
-
-import numpy as np
 
 from .dynamics import ModelParams, _rhs_real, check_inputs, check_state
 from .errors import ModelInputError
@@ -52,9 +51,10 @@ def simulate(x0, params: ModelParams, t_end: float, h: float, inputs, n_sub: int
              t0: float = 0.0, stop: Callable | None = None):
     """Simulate from x0 with RK4 at communication step h (inputs may be a tuple or u(t, x)).
 
-    Returns (t, X) with X of shape (n+1, 18). `stop(t, x)` ends the run early when true.
+    Returns (t, X), numpy arrays, X of shape (n+1, 18). `stop(t, x)` ends the run early when true.
     """
-    x = check_state(x0, "initial state").tolist()
+    import numpy as np
+    x = check_state(x0, "initial state")
     n = int(round((t_end - t0) / h))
     if n < 1 or not math.isfinite(h) or h <= 0:
         raise ModelInputError(f"h = {h} s and t_end = {t_end} s give no step; expected 0 < h <= t_end - t0")

@@ -13,6 +13,13 @@ Levenberg-Marquardt with the exact (complex-step) Jacobian; stability comes from
 the eigenvalues of dg/dz. Eigenvalues that vanish to machine precision are the
 structurally neutral modes (the payload's free spin about its link when the joint
 has no yaw stiffness) and are reported apart, not counted for the verdict.
+
+The plant and controller FMUs trim at initialization, so this module runs on the
+standard library alone: the solver (MINPACK's Levenberg-Marquardt algorithm, the one
+scipy's ``least_squares(method="lm")`` runs) and the eigenvalues come from `numerics`.
+Only the helpers that return numpy arrays for the analyses (`reduced_rhs`,
+`reduced_jacobian`, `reduced_state`, and `TrimResult`'s array properties) import numpy,
+when called.
 """
 
 from __future__ import annotations
@@ -21,18 +28,22 @@ import copy
 import functools
 import math
 from dataclasses import dataclass, field
-
-import numpy as np
-from scipy.optimize import least_squares
+from typing import TYPE_CHECKING
 
 from .dynamics import (G0, IDX, ModelParams, _rhs_complex, _rhs_real, check_inputs,
-                       model_params, solve_system)
+                       model_params, solve_system_tuple)
 from .errors import ModelInputError
+from .numerics import eigvals, least_squares_lm
 from .vehicle import Vehicle
+
+if TYPE_CHECKING:
+    import numpy as np
 
 REDUCED_NAMES = ("phi_p", "theta_p", "phi_b", "theta_b", "dpsi", "p_p", "q_p", "r_p",
                  "p_b", "q_b", "r_b", "u_h", "v_h", "w_h")
 NEUTRAL_TOL = 1e-7   # |lambda| [1/s] below which a mode is structurally neutral
+_FREE = tuple(i for i in range(14) if i != 4)   # every reduced state but dpsi
+_LM_OPTIONS = dict(ftol=1e-14, xtol=1e-14, gtol=1e-14, max_nfev=400)
 
 
 def full_state(z, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0):
@@ -44,14 +55,15 @@ def full_state(z, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0):
             z[5], z[6], z[7], z[8], z[9], z[10], c * uh - s * vh, s * uh + c * vh, wh]
 
 
-def reduced_state(x):
-    """The reduced state of an 18-state vector (inverse of `full_state`)."""
+def reduced_state(x) -> "np.ndarray":
+    """The reduced state of an 18-state vector (inverse of `full_state`), a numpy array."""
     x = list(x)
     psi = x[IDX["psi_p"]]
     c, s = math.cos(psi), math.sin(psi)
     un, ve = x[15], x[16]
     dpsi = x[8] - psi
     dpsi = dpsi - 2 * math.pi * round(dpsi / (2 * math.pi))
+    import numpy as np
     return np.array([x[3], x[4], x[6], x[7], dpsi, x[9], x[10], x[11], x[12], x[13], x[14],
                      c * un + s * ve, -s * un + c * ve, x[17]])
 
@@ -67,32 +79,44 @@ def _reduced_rhs(z, u, params, f):
             d[15] + psi_dot * vh, d[16] - psi_dot * uh, d[17]]
 
 
-def reduced_rhs(z, u, params: ModelParams) -> np.ndarray:
-    """g(z, u): rates of the 14 reduced states (zero at a trim)."""
+def reduced_rhs(z, u, params: ModelParams) -> "np.ndarray":
+    """g(z, u): rates of the 14 reduced states (zero at a trim), a numpy array."""
+    import numpy as np
     return np.array(_reduced_rhs(list(map(float, z)), list(u), params, _rhs_real))
 
 
-def reduced_jacobian(z, u, params: ModelParams, h: float = 1e-30) -> np.ndarray:
-    """Exact dg/dz (14x14) by complex step."""
-    z = np.asarray(z, dtype=float)
+def _jacobian_columns(z, u, params: ModelParams, columns=range(14), h: float = 1e-30) -> list:
+    """The columns dg/dz_j, j in `columns`, exact by complex step (lists of 14 floats)."""
     uc = [complex(v) for v in u]
-    J = np.empty((14, 14))
-    for j in range(14):
-        zc = z.astype(complex)
+    out = []
+    for j in columns:
+        zc = [complex(v) for v in z]
         zc[j] += 1j * h
-        J[:, j] = np.imag(np.array(_reduced_rhs(zc.tolist(), uc, params, _rhs_complex))) / h
-    return J
+        out.append([v.imag / h for v in _reduced_rhs(zc, uc, params, _rhs_complex)])
+    return out
+
+
+def reduced_jacobian(z, u, params: ModelParams, h: float = 1e-30) -> "np.ndarray":
+    """Exact dg/dz (14x14) by complex step, a numpy array."""
+    import numpy as np
+    return np.array(_jacobian_columns([float(v) for v in z], u, params, h=h)).T
 
 
 @dataclass
 class TrimResult:
-    """A steady glide or turn and its stability."""
+    """A steady glide or turn and its stability.
+
+    The vectors are kept as tuples of floats (``z_tuple``, ``joint_force_tuple``) and of
+    complex numbers (``eigenvalues_tuple``, ``neutral_eigenvalues_tuple``); the properties
+    ``z``, ``joint_force``, ``eigenvalues``, ``neutral_eigenvalues`` and `state` give them as
+    numpy arrays for the analyses (importing numpy), `state_list` the 18 states as floats.
+    """
 
     delta_a: float
     delta_s: float
     mu: float
     rho: float
-    z: np.ndarray                 # reduced state
+    z_tuple: tuple                # reduced state (REDUCED_NAMES)
     alpha_p: float                # [rad]
     beta_p: float                 # [rad]
     airspeed: float               # canopy airspeed [m/s]
@@ -105,22 +129,51 @@ class TrimResult:
     theta_b: float
     descent_rate: float           # [m/s]
     ground_speed: float           # [m/s] (still air)
-    joint_force: np.ndarray       # F_c, NED [N]
-    eigenvalues: np.ndarray       # non-neutral eigenvalues of dg/dz
-    neutral_eigenvalues: np.ndarray
+    joint_force_tuple: tuple      # F_c, NED [N]
+    eigenvalues_tuple: tuple      # non-neutral eigenvalues of dg/dz, sorted (real, then imaginary part)
+    neutral_eigenvalues_tuple: tuple
     residual: float
     stable: bool = field(init=False)
 
     def __post_init__(self):
-        self.stable = bool(np.all(self.eigenvalues.real < 0.0))
+        self.stable = all(e.real < 0.0 for e in self.eigenvalues_tuple)
+
+    @property
+    def z(self) -> "np.ndarray":
+        """The reduced state, a numpy array."""
+        import numpy as np
+        return np.array(self.z_tuple, dtype=float)
+
+    @property
+    def joint_force(self) -> "np.ndarray":
+        """F_c, NED [N], a numpy array."""
+        import numpy as np
+        return np.array(self.joint_force_tuple, dtype=float)
+
+    @property
+    def eigenvalues(self) -> "np.ndarray":
+        """The non-neutral eigenvalues of dg/dz, a complex numpy array."""
+        import numpy as np
+        return np.array(self.eigenvalues_tuple, dtype=complex)
+
+    @property
+    def neutral_eigenvalues(self) -> "np.ndarray":
+        import numpy as np
+        return np.array(self.neutral_eigenvalues_tuple, dtype=complex)
 
     @property
     def post_stall(self) -> bool:
         """True above the stall angle of the zero-brake table (CL maximum)."""
         return self._post_stall
 
-    def state(self, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0) -> np.ndarray:
-        return np.array(full_state(self.z, x_n, y_e, h, psi_p))
+    def state_list(self, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0) -> list:
+        """The 18 states of this trim at a position and heading, as a list of floats."""
+        return full_state(self.z_tuple, x_n, y_e, h, psi_p)
+
+    def state(self, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0) -> "np.ndarray":
+        """`state_list` as a numpy array."""
+        import numpy as np
+        return np.array(self.state_list(x_n, y_e, h, psi_p))
 
     def as_dict(self) -> dict:
         return {
@@ -135,41 +188,42 @@ class TrimResult:
             "descent_rate": self.descent_rate, "ground_speed": self.ground_speed,
             "turn_radius": (self.ground_speed / abs(self.turn_rate)
                             if abs(self.turn_rate) > 1e-9 else None),
-            "joint_force_N": self.joint_force.tolist(),
+            "joint_force_N": [float(f) for f in self.joint_force_tuple],
             "stable": self.stable,
-            "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
-            "neutral_eigenvalues": [[float(e.real), float(e.imag)] for e in self.neutral_eigenvalues],
+            "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues_tuple],
+            "neutral_eigenvalues": [[float(e.real), float(e.imag)] for e in self.neutral_eigenvalues_tuple],
             "residual": self.residual,
         }
 
 
-def initial_guess(alpha: float, gamma: float, V: float, mu: float, turn_rate: float = 0.0):
-    """A rough reduced state for a glide at (alpha, gamma, V), canopy hanging at -mu."""
+def initial_guess(alpha: float, gamma: float, V: float, mu: float, turn_rate: float = 0.0) -> list:
+    """A rough reduced state (a list) for a glide at (alpha, gamma, V), canopy hanging at -mu."""
     theta_p = alpha - gamma
     phi = math.atan2(V * turn_rate, G0)
     ct, st = math.cos(theta_p), math.sin(theta_p)
     p = -st * turn_rate
     q = math.sin(phi) * ct * turn_rate
     r = math.cos(phi) * ct * turn_rate
-    return np.array([phi, theta_p, phi, 0.0, 0.0, p, q, r, 0.0, q, r,
-                     V * math.cos(gamma), 0.0, V * math.sin(gamma)])
+    return [phi, theta_p, phi, 0.0, 0.0, p, q, r, 0.0, q, r,
+            V * math.cos(gamma), 0.0, V * math.sin(gamma)]
 
 
 def _analyse(z, u, params: ModelParams, residual: float) -> TrimResult:
+    z = [float(v) for v in z]
     x = full_state(z)
-    sol = solve_system(x, u, params)
+    sol = solve_system_tuple(x, u, params)
     d = _rhs_real(0.0, x, list(u), params)
-    J = reduced_jacobian(z, u, params)
-    lam = np.linalg.eigvals(J)
-    neutral = np.abs(lam) < NEUTRAL_TOL
+    lam = eigvals([list(row) for row in zip(*_jacobian_columns(z, u, params))])
+    neutral = [e for e in lam if abs(e) < NEUTRAL_TOL]
+    modes = sorted((e for e in lam if not abs(e) < NEUTRAL_TOL), key=lambda e: (e.real, e.imag))
     un, ve, wd = x[15], x[16], x[17]
     vh = math.hypot(un, ve)
     res = TrimResult(
-        delta_a=u[0], delta_s=u[1], mu=params.vehicle.mu, rho=u[5], z=np.asarray(z, dtype=float),
+        delta_a=u[0], delta_s=u[1], mu=params.vehicle.mu, rho=u[5], z_tuple=tuple(z),
         alpha_p=sol.alpha_p, beta_p=sol.beta_p, airspeed=sol.V_a,
         gamma=math.atan2(wd, vh), turn_rate=d[5], r_p=x[11], phi_p=x[3], phi_b=x[6], theta_p=x[4],
-        theta_b=x[7], descent_rate=wd, ground_speed=vh, joint_force=sol.F_c,
-        eigenvalues=np.sort_complex(lam[~neutral]), neutral_eigenvalues=lam[neutral],
+        theta_b=x[7], descent_rate=wd, ground_speed=vh, joint_force_tuple=tuple(sol.F_c),
+        eigenvalues_tuple=tuple(modes), neutral_eigenvalues_tuple=tuple(neutral),
         residual=residual)
     a_stall = _stall_angle(params)
     res._post_stall = sol.alpha_p > a_stall
@@ -190,39 +244,61 @@ def solve_trim(delta_a: float, delta_s: float, params: ModelParams, rho: float =
                guess=None, tol: float = 1e-10) -> TrimResult:
     """Steady glide/turn reached from `guess` (a reduced state); raises if none is found."""
     u = check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
-    z0 = np.asarray(guess if guess is not None else initial_guess(0.15, 0.35, 12.0, params.vehicle.mu),
-                    dtype=float)
+    z, r = _solve(u, params, guess, tol)
+    return _analyse(z, u, params, r)
+
+
+def _max_abs(v) -> float:
+    """max |v_i|; inf if any is not finite."""
+    m = 0.0
+    for a in v:
+        a = abs(a)
+        if not a <= 1e308:
+            return math.inf
+        if a > m:
+            m = a
+    return m
+
+
+def _solve(u: tuple, params: ModelParams, guess, tol: float = 1e-10) -> tuple[list, float]:
+    """(z, residual) of the trim at checked inputs u reached from `guess` (see `solve_trim`)."""
+    z0 = [float(v) for v in (guess if guess is not None else
+                             initial_guess(0.15, 0.35, 12.0, params.vehicle.mu))]
+    if len(z0) != 14:
+        raise ModelInputError(f"trim: the guess has {len(z0)} values; expected the 14 reduced states "
+                              f"{REDUCED_NAMES}")
+
+    def place(zf):
+        z = z0[:]
+        for i, v in zip(_FREE, zf):
+            z[i] = v
+        return z
+
+    def g(z):
+        return _reduced_rhs(z, u, params, _rhs_real)
+
     # The relative payload yaw dpsi is a neutral direction when nothing resists the payload's
     # spin about its link (no joint yaw stiffness): first solve with dpsi held at its guess,
     # which keeps a symmetric glide symmetric; solve for all 14 only if that leaves a residual.
-    free = [i for i in range(14) if i != 4]
-
-    def fun(zf):
-        z = z0.copy()
-        z[free] = zf
-        return reduced_rhs(z, u, params)
-
-    def jac(zf):
-        z = z0.copy()
-        z[free] = zf
-        return reduced_jacobian(z, u, params)[:, free]
-
-    opts = dict(method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=400)
-    sol = least_squares(fun, z0[free], jac=jac, **opts)
-    x_sol = z0.copy()
-    x_sol[free] = sol.x
-    if float(np.max(np.abs(sol.fun))) > 1e-9:
-        sol = least_squares(lambda z: reduced_rhs(z, u, params), x_sol,
-                            jac=lambda z: reduced_jacobian(z, u, params), **opts)
-        x_sol = sol.x
-    sol.x = x_sol
-    r = float(np.max(np.abs(sol.fun)))
-    if not np.all(np.isfinite(sol.x)) or r > tol * max(1.0, float(np.max(np.abs(sol.x)))) * 1e3:
-        raise ModelInputError(f"no trim found from this guess for delta_a = {delta_a}, delta_s = {delta_s}, "
+    try:
+        sol = least_squares_lm(lambda zf: g(place(zf)),
+                               lambda zf: _jacobian_columns(place(zf), u, params, _FREE),
+                               [z0[i] for i in _FREE], **_LM_OPTIONS)
+        z, f = place(sol.x), sol.fun
+        if _max_abs(f) > 1e-9:
+            sol = least_squares_lm(g, lambda zz: _jacobian_columns(zz, u, params), z, **_LM_OPTIONS)
+            z, f = sol.x, sol.fun
+    except (ValueError, ArithmeticError) as exc:     # residuals not finite at the guess, ...
+        if isinstance(exc, ModelInputError):
+            raise
+        z, f = z0, [math.inf]
+    r = _max_abs(f)
+    if not all(math.isfinite(v) for v in z) or r > tol * max(1.0, _max_abs(z)) * 1e3:
+        raise ModelInputError(f"no trim found from this guess for delta_a = {u[0]}, delta_s = {u[1]}, "
                               f"mu = {math.degrees(params.vehicle.mu):.3f} deg (residual {r:.3g})")
-    if abs(sol.x[1]) > 1.5 or abs(sol.x[3]) > 1.5:
+    if abs(z[1]) > 1.5 or abs(z[3]) > 1.5:
         raise ModelInputError("trim search ended at a pitch angle beyond 86 deg: not a glide")
-    return _analyse(sol.x, u, params, r)
+    return z, r
 
 
 def find_trims(delta_a: float, delta_s: float, params: ModelParams, rho: float = 1.225,
@@ -230,18 +306,23 @@ def find_trims(delta_a: float, delta_s: float, params: ModelParams, rho: float =
     """All distinct trims found from guesses spread over the angle-of-attack range."""
     mu = params.vehicle.mu
     found: list[TrimResult] = []
+    try:
+        u = check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
+    except ModelInputError:
+        return found                # controls outside the model's ranges: no trim
     for a_deg in alphas_deg:
         a = math.radians(a_deg)
         gamma = a + mu
         V = 12.0 / max(0.4, math.sqrt(max(math.cos(a), 0.2)))
         rate = 0.25 * delta_a / 0.24 * math.copysign(1.0, delta_a) if delta_a else 0.0
         try:
-            tr = solve_trim(delta_a, delta_s, params, rho, initial_guess(a, gamma, V, mu, rate))
+            z, r = _solve(u, params, initial_guess(a, gamma, V, mu, rate))
         except ModelInputError:
             continue
-        if all(abs(tr.alpha_p - o.alpha_p) > 1e-5 or abs(tr.turn_rate - o.turn_rate) > 1e-6
-               for o in found):
-            found.append(tr)
+        x = full_state(z)
+        alpha, turn_rate = solve_system_tuple(x, u, params).alpha_p, _rhs_real(0.0, x, list(u), params)[5]
+        if all(abs(alpha - o.alpha_p) > 1e-5 or abs(turn_rate - o.turn_rate) > 1e-6 for o in found):
+            found.append(_analyse(z, u, params, r))     # the eigenvalues only of a new trim
     found.sort(key=lambda t: t.alpha_p)
     return found
 
@@ -251,20 +332,22 @@ def continue_in_delta_a(delta_a: float, delta_s: float, params: ModelParams, sta
     """Follow the trim branch through `start` in delta_a up to `delta_a` (quasi-static
     application of the asymmetric brake); raises ModelInputError where the branch ends."""
     n = max(1, int(math.ceil(abs(delta_a - start.delta_a) / step)))
-    z = start.z
+    z = list(start.z_tuple)
     prev = None
     for k in range(1, n + 1):
         da = start.delta_a + (delta_a - start.delta_a) * k / n
-        guess = z if prev is None else 2 * z - prev   # secant predictor
-        res = solve_trim(da, delta_s, params, rho, guess)
-        if prev is not None and abs(res.alpha_p - float(_alpha_of(z, params, da, delta_s, rho))) > 0.1:
+        u = check_inputs((da, delta_s, 0.0, 0.0, 0.0, rho), "trim")
+        guess = z if prev is None else [2 * a - b for a, b in zip(z, prev)]   # secant predictor
+        z_new, r = _solve(u, params, guess)
+        if prev is not None and abs(solve_system_tuple(full_state(z_new), u, params).alpha_p
+                                    - _alpha_of(z, params, da, delta_s, rho)) > 0.1:
             raise ModelInputError(f"the trim branch jumps at delta_a = {da:.3f} (a fold)")
-        prev, z = z, res.z
-    return res
+        prev, z = z, z_new
+    return _analyse(z, u, params, r)       # the eigenvalues only at the end of the path
 
 
 def _alpha_of(z, params, da, ds, rho):
-    return solve_system(full_state(z), (da, ds, 0.0, 0.0, 0.0, rho), params).alpha_p
+    return solve_system_tuple(full_state(z), (da, ds, 0.0, 0.0, 0.0, rho), params).alpha_p
 
 
 def trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,

@@ -14,10 +14,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping
 
-import numpy as np
-
 from .apparent_mass import ApparentMass, lissaman_brown_per_rho
 from .errors import VehicleFileError
+from .numerics import eigvalsh
 
 
 DATA_DIR = Path(__file__).parent / "data"
@@ -222,17 +221,18 @@ def _field(doc, dotted):
     if (not isinstance(raw, list) or len(raw) != 3
             or any(not isinstance(r, list) or len(r) != 3 for r in raw)):
         raise VehicleFileError(f"vehicle file: field '{dotted}' must be a 3x3 list of lists, got {raw!r}")
-    mat = np.array([[_check_number(dotted, x) * scale for x in row] for row in raw])
-    if not np.allclose(mat, mat.T, rtol=1e-9, atol=1e-12):
+    mat = [[_check_number(dotted, x) * scale for x in row] for row in raw]
+    # symmetric to rtol 1e-9, atol 1e-12 (numpy.allclose(mat, mat.T, 1e-9, 1e-12))
+    if any(abs(mat[i][j] - mat[j][i]) > 1e-12 + 1e-9 * abs(mat[j][i]) for i in range(3) for j in range(3)):
         raise VehicleFileError(f"vehicle file: field '{dotted}' is not symmetric: {raw}")
-    eig = np.linalg.eigvalsh(mat)
-    if eig.min() <= 0 or not (lo <= eig.max() <= hi):
-        raise VehicleFileError(f"vehicle file: field '{dotted}' has principal moments {eig.tolist()}; "
+    eig = eigvalsh(mat)              # the principal moments, ascending
+    if eig[0] <= 0 or not (lo <= eig[-1] <= hi):
+        raise VehicleFileError(f"vehicle file: field '{dotted}' has principal moments {eig}; "
                                f"expected positive values within [{lo}, {hi}] kg m^2")
-    d = np.diag(mat)
+    d = [mat[i][i] for i in range(3)]
     if d[0] > d[1] + d[2] + 1e-9 or d[1] > d[0] + d[2] + 1e-9 or d[2] > d[0] + d[1] + 1e-9:
         raise VehicleFileError(f"vehicle file: field '{dotted}' violates the triangle inequality of "
-                               f"moments of inertia ({d.tolist()}): no rigid body has these")
+                               f"moments of inertia ({d}): no rigid body has these")
     return tuple(tuple(float(x) for x in row) for row in mat)
 
 

@@ -188,6 +188,20 @@ def test_the_variable_chooses_the_interpreter(host, no_python_found):
     assert "instance ok" in out and "dostep status 0" in out, out      # the only usable candidate
 
 
+@pytest.mark.parametrize("model", ["Parafoil9DOF", "NDIController"])
+def test_the_plant_and_the_controller_need_only_the_standard_library(host, unpacked, model, no_python_found,
+                                                                     tmp_path):
+    """A Python with nothing installed (a bare virtual environment) runs them: their trims,
+    solvers and state handling are plain Python; the wind FMU refuses it (needs numpy)."""
+    _wind, env, bare = no_python_found
+    u = _copy(unpacked[model], tmp_path / model)
+    _break_record(u)
+    assert (u.root / "resources" / "python-requires.txt").read_text().split() == []
+    out = _instantiate(host, {model: u}, model, "steps", "20", env=env)
+    assert "instance ok" in out and "exit status 0" in out and "dostep status 0" in out, out
+    assert "no usable Python" in _instantiate(host, _wind, "WindAtmosphere", env=env)
+
+
 @pytest.mark.parametrize("uri, says", [
     ("file:///nonexistent/resources", "'/nonexistent/resources' (fmuResourceLocation 'file:///nonexistent/resources') does not exist"),
     ("http://example.org/resources", "is not a file: URI"),
@@ -290,3 +304,21 @@ def test_the_fmus_carry_the_projects_binary(built_fmus):
             names = set(zf.namelist())
         assert {"resources/pfc-fmi2-bridge.py", "resources/python-probe.py", "resources/python.txt",
                 "resources/python-requires.txt", "resources/python-built-with.txt"} <= names
+
+
+@pytest.mark.parametrize("embedded", [False, True])
+def test_a_missing_module_is_named_with_what_to_do(embedded):
+    """The bridge's message for the FMU log: the module, the Python, how to install it."""
+    from parafoil_cosim.fmus import fmi_bridge
+
+    ns = {"__name__": "bridge"}
+    exec(compile(Path(fmi_bridge.__file__).read_text(), "bridge", "exec"), ns)
+    ns["EMBEDDED_BY_FMU"] = embedded
+    try:
+        import numpy_that_is_not_there  # noqa: F401
+    except ModuleNotFoundError as exc:
+        text = ns["describe"](exc)
+    assert "No module named 'numpy_that_is_not_there'" in text
+    assert f"{sys.executable} -m pip install numpy_that_is_not_there" in text
+    assert ("PARAFOIL_COSIM_FMU_PYTHON" in text) == embedded
+    assert ("the host's own" in text) != embedded

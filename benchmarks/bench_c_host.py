@@ -4,13 +4,16 @@ The 150 s heading-tracking flight at h = 0.01 s, every output recorded after eve
 Gauss-Seidel, stepped by our master (fmpy, orchestration.master.run) and by the C host started
 with a clean environment (no Python variables: the FMUs' binary starts the interpreter itself).
 The stepping loop alone is timed in both. Target: C host / master at most 1.5.
-Also printed: the C host with every unit on a worker thread of its own (libcosim's way), and
-whether both results are equal.
+Also printed: the C host with every unit on a worker thread of its own (libcosim's way), free
+and on one CPU, the time spent inside the FMI calls from the main thread and from worker
+threads (no thread state is created per call, so on one CPU they should be alike), and
+whether the results are equal.
 
     python benchmarks/bench_c_host.py [--repeat N] [--fmus DIR]
 """
 
 import argparse
+import os
 import statistics
 import sys
 import tempfile
@@ -32,14 +35,15 @@ def master_flight(sc, fmus):
     return res.wall_time_s, res
 
 
-def host_flight(host, sc, unpacked, tmp, threads=False, csv=False):
+def host_flight(host, sc, unpacked, tmp, threads=False, csv=False, cpus=None):
     out = tmp / "host.csv"
     plan = c_host.write_plan(tmp / "plan.txt", sc, unpacked, threads=threads, csv_path=out if csv else None)
-    r = c_host.run_host(host, "run", plan)
+    r = c_host.run_host(host, "run", plan, cpus=cpus)
     if r.returncode != 0:
         raise SystemExit(f"the C host failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
     wall = float(r.stdout.split("stepping_seconds")[1].split()[0])
-    return wall, (c_host.read_csv(out, sc, unpacked) if csv else None)
+    in_fmi = float(r.stdout.split("in_fmi_seconds")[1].split()[0])
+    return (wall, in_fmi), (c_host.read_csv(out, sc, unpacked) if csv else None)
 
 
 def main():
@@ -56,21 +60,31 @@ def main():
         _, res = master_flight(sc, fmus)
         _, cols = host_flight(host, sc, unpacked, tmp, csv=True)
         equal = all(np.array_equal(np.array(v), res[k]) for k, v in cols.items() if k != "time")
-        walls = {"master": [], "host": [], "threads": []}
+        walls = {"master": [], "host": [], "threads": [], "threads1": []}
+        in_fmi = {"host": [], "threads": [], "threads1": []}
+        one_cpu = {sorted(os.sched_getaffinity(0))[0]}
         for _ in range(args.repeat):
             walls["master"].append(master_flight(sc, fmus)[0])
-            walls["host"].append(host_flight(host, sc, unpacked, tmp)[0])
-            walls["threads"].append(host_flight(host, sc, unpacked, tmp, threads=True)[0])
+            for key, threads, cpus in (("host", False, None), ("threads", True, None), ("threads1", True, one_cpu)):
+                (wall, fmi), _ = host_flight(host, sc, unpacked, tmp, threads=threads, cpus=cpus)
+                walls[key].append(wall)
+                in_fmi[key].append(fmi)
     T, n = sc.stop_time, int(round(sc.stop_time / sc.step))
     best = {k: min(v) for k, v in walls.items()}
     print(f"heading-tracking, {T:.0f} s at h = {sc.step} s ({n} steps), every output recorded, "
           f"best of {args.repeat}, alternating")
     for key, label in (("master", "our master (fmpy, Python)"), ("host", "C host, clean environment"),
-                       ("threads", "C host, a worker thread per unit")):
+                       ("threads", "C host, a worker thread per unit"),
+                       ("threads1", "the same on one CPU")):
         print(f"  {label:<34} {best[key]:.3f} s stepping ({T / best[key]:.0f}x real time, "
               f"{best[key] / n * 1e6:.1f} us per step); median {statistics.median(walls[key]):.3f} s")
     print(f"  C host / master: {best['host'] / best['master']:.2f} (target <= 1.5); "
           f"worker threads / master: {best['threads'] / best['master']:.2f}")
+    fmi_main, fmi_threads, fmi_one = min(in_fmi["host"]), min(in_fmi["threads"]), min(in_fmi["threads1"])
+    print(f"  time inside the FMI calls: {fmi_main:.3f} s from the main thread; from worker threads "
+          f"{fmi_threads:.3f} s ({fmi_threads / fmi_main:.2f}x), {fmi_one:.3f} s on one CPU "
+          f"({fmi_one / fmi_main:.2f}x: what the workers add across CPUs is the interpreter's data moving "
+          f"between cores; the rest of a threaded loop is the host's hand-over)")
     print(f"  results of the C host and the master bit-identical: {'yes' if equal else 'NO'}")
 
 

@@ -279,8 +279,10 @@ class AdapterBase(Fmi2Slave):
     _VR: ClassVar[dict[str, int]]
     _LAYOUT: ClassVar[str]
     _REAL_VRS: ClassVar[frozenset]
+    _REAL_ONE: ClassVar[dict]
     _LAZY_VRS: ClassVar[frozenset]
     _STEP_SETTABLE: ClassVar[dict[str, frozenset]]
+    _STEP_SETTABLE_REAL: ClassVar[frozenset]
     _cv = None        # a component adapter's component values (set_real mirrors inputs there)
 
     def __init_subclass__(cls, **kwargs):
@@ -312,10 +314,14 @@ class AdapterBase(Fmi2Slave):
         cls._LAYOUT = hashlib.sha256(layout.encode()).hexdigest()[:16]
         cls._REAL_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == REAL)
         cls._LAZY_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.lazy)
+        # tools that read and write one variable per call (OMSimulator does, for every
+        # connection and every recorded signal) take these: Real vr -> lazy?, settable Reals
+        cls._REAL_ONE = {i: v.lazy for i, v in enumerate(cls.VARIABLES) if v.type == REAL}
         cls._STEP_SETTABLE = {
             kind: frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == kind and (
                 v.causality == "input" or (v.causality == "parameter" and v.variability == "tunable")))
             for kind in _TYPES}
+        cls._STEP_SETTABLE_REAL = cls._STEP_SETTABLE[REAL]
 
     # ------------------------------------------------------------------ lifecycle ----
 
@@ -497,6 +503,12 @@ class AdapterBase(Fmi2Slave):
     # ------------------------------------------------------------------ get/set ----
 
     def get_real(self, vrs):
+        if len(vrs) == 1 and self._mode is not INITIALIZATION:
+            lazy = self._REAL_ONE.get(vrs[0])
+            if lazy is not None:
+                if lazy and self._lazy_dirty:
+                    self._refresh_lazy()
+                return [self._values[vrs[0]]]
         if self._mode is INITIALIZATION and self._init_dirty:
             self._ensure_initial_state()
         if self._lazy_dirty and not self._LAZY_VRS.isdisjoint(vrs):
@@ -538,6 +550,13 @@ class AdapterBase(Fmi2Slave):
 
     def set_real(self, vrs, values):
         if self._mode is STEPPING:
+            if len(vrs) == 1 and vrs[0] in self._STEP_SETTABLE_REAL:
+                vr = vrs[0]
+                self._values[vr] = values[0]
+                if self._cv is not None:
+                    self._cv[self._NAMES[vr]] = values[0]
+                self._lazy_dirty = True
+                return None
             try:
                 if self._STEP_SETTABLE[REAL].issuperset(vrs):
                     # the hot path of a master: no per-value checks (the step checks its

@@ -136,6 +136,8 @@ def read_csv(path, scenario, unpacked: dict) -> dict:
     return cols
 
 
-def run_host(host, *args, env=None, timeout=600) -> subprocess.CompletedProcess:
+def run_host(host, *args, env=None, timeout=600, cpus=None) -> subprocess.CompletedProcess:
+    """Run the host (`cpus`: the set of CPUs it may run on, e.g. {0})."""
+    pin = None if cpus is None else (lambda: os.sched_setaffinity(0, cpus))
     return subprocess.run([str(host), *map(str, args)], env=clean_env() if env is None else env,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, preexec_fn=pin)

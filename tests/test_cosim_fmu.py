@@ -507,3 +507,25 @@ def test_inputs_and_tunable_parameters_are_written_through_to_the_component():
     assert any("step size" in m.msg for m in s.log_queue)
     assert s.do_step(0.5, 0.5) is True and s.get_real([s._VR["y"]]) == [13.0]
 
+
+
+def test_one_variable_per_call_gives_what_one_batched_call_gives(built_fmus):
+    """Tools such as OMSimulator set every input and read every output with a call of its own:
+    the plant flown that way equals the plant flown with batched calls, derived (lazy)
+    outputs included, bit for bit."""
+    with Host(built_fmus["Parafoil9DOF"], "one") as one, Host(built_fmus["Parafoil9DOF"], "batched") as batch:
+        one.init()
+        batch.init()
+        inputs = one.vr("delta_a", "delta_s", "wind_n", "rho")
+        outputs = [v.valueReference for v in one.md.modelVariables if v.causality == "output"]
+        for k in range(60):
+            u = [0.1 * math.sin(0.1 * k), 0.2, 1.0 + 0.05 * k, 1.2]
+            for vr, value in zip(inputs, u):
+                one.fmu.setReal([vr], [value])
+            batch.fmu.setReal(inputs, u)
+            if k % 7 == 0:                          # a read between set and step as well
+                assert [one.fmu.getReal([vr])[0] for vr in outputs] == batch.fmu.getReal(outputs)
+            one.fmu.doStep(0.01 * k, 0.01)
+            batch.fmu.doStep(0.01 * k, 0.01)
+            assert [one.fmu.getReal([vr])[0] for vr in outputs] == batch.fmu.getReal(outputs)
+        assert batch.get("psi_p")[0] != 0.0                                  # it turned

@@ -132,6 +132,42 @@ print("\\n".join(msgs))
     assert "running in this process" in r.stdout
 
 
+CTYPES_HOST = Path(__file__).parent / "fmu_c_host" / "ctypes_host.py"
+
+
+def _static_python():
+    """A python3 >= 3.10 on this machine whose interpreter is linked into its executable."""
+    for exe in ("/usr/bin/python3", "/usr/local/bin/python3", shutil.which("python3") or ""):
+        if not exe or not os.path.isfile(exe):
+            continue
+        r = subprocess.run([exe, "-c", "import sys; print(sys.version_info >= (3, 10), "
+                                       "'libpython' in open('/proc/self/maps').read())"],
+                           capture_output=True, text=True)
+        if r.stdout.split() == ["True", "False"]:
+            return exe
+    return None
+
+
+@pytest.mark.parametrize("kind", ["this test's Python (shared libpython)", "a statically linked python3"])
+def test_a_python_host_of_any_build_runs_the_plant_in_its_own_interpreter(unpacked, kind):
+    """A ctypes-only host (standard library): the FMU uses the interpreter of the process, found
+    through the executable's own symbols when it is statically linked, and maps no second
+    libpython; the plant glides (about 4.4 m lost in 1 s)."""
+    exe = sys.executable if kind.startswith("this") else _static_python()
+    if exe is None:
+        pytest.skip("no statically linked python3 >= 3.10 on this machine")
+    u = unpacked["Parafoil9DOF"]
+    r = subprocess.run([exe, str(CTYPES_HOST), str(u.library), u.guid, u.uri, str(u.vr["h"]), "100"],
+                       env=c_host.clean_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "running in this process" in r.stdout
+    values = dict(line.split() for line in r.stdout.splitlines() if line.startswith(("start", "end")))
+    assert float(values["start"]) == 1000.0
+    assert float(values["start"]) - float(values["end"]) == pytest.approx(4.4, abs=0.15)
+    mapped = [line for line in r.stdout.splitlines() if line.startswith("mapped ")]
+    assert len(mapped) == (0 if "static" in kind else 1), mapped
+
+
 def _break_record(u: c_host.Unpacked) -> None:
     record = u.root / "resources" / "python-built-with.txt"
     lines = record.read_text().splitlines()

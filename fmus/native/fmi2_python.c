@@ -197,6 +197,8 @@ typedef struct {
     PyObject *queue;              /* the slave's log queue (a list) */
     VrCache cache[VR_CACHE];
     int cache_next;
+    PyObject **single;            /* one-element tuples by value reference (tools that get and */
+    size_t n_single;              /* set one variable per call: every connection, every signal) */
     char **strings;               /* fmi2GetString results, valid until the next call */
     size_t n_strings;
     double last_successful_time;
@@ -991,8 +993,33 @@ static PyObject *call3(PyObject *obj, PyObject *name, PyObject *a, PyObject *b, 
     return py.PyObject_VectorcallMethod(name, args, 4 | PY_VECTORCALL_ARGUMENTS_OFFSET, NULL);
 }
 
+#define SINGLE_MAX 65536
+
 /* A tuple of the value references (masters pass the same arrays step after step: cached). */
 static PyObject *vr_tuple(Component *c, const fmi2ValueReference vr[], size_t n) {
+    if (n == 1 && vr[0] < SINGLE_MAX) {
+        if (vr[0] >= c->n_single) {
+            size_t size = c->n_single ? c->n_single : 64;
+            while (size <= vr[0]) size *= 2;
+            PyObject **grown = realloc(c->single, size * sizeof *grown);
+            if (grown == NULL) return NULL;
+            memset(grown + c->n_single, 0, (size - c->n_single) * sizeof *grown);
+            c->single = grown;
+            c->n_single = size;
+        }
+        PyObject *t = c->single[vr[0]];
+        if (t == NULL) {
+            PyObject *v = py.PyLong_FromLong((long)vr[0]);
+            t = py.PyTuple_New(1);
+            if (v == NULL || t == NULL || py.PyTuple_SetItem(t, 0, v) != 0) {
+                XDECREF(t);
+                return NULL;
+            }
+            c->single[vr[0]] = t;
+        }
+        py.Py_IncRef(t);
+        return t;
+    }
     for (int i = 0; i < VR_CACHE; i++) {
         VrCache *e = &c->cache[i];
         if (e->tuple && e->n == n && memcmp(e->vr, vr, n * sizeof *vr) == 0) {
@@ -1235,6 +1262,10 @@ static void free_component(Component *c) {
 }
 
 static void release_python(Component *c) {
+    for (size_t i = 0; i < c->n_single; i++) XDECREF(c->single[i]);
+    free(c->single);
+    c->single = NULL;
+    c->n_single = 0;
     if (c->instance) {
         /* an optional hook of the slave: drop its reference cycles so that it is freed now,
          * not at the interpreter's next full garbage collection */

@@ -7,11 +7,16 @@
  *       a closed loop of several FMUs described by the plan file PLAN (below), stepped at a
  *       fixed communication step, Gauss-Seidel or Jacobi, each unit from the main thread or
  *       from a worker thread of its own (as libcosim does); writes a CSV of every recorded
- *       output after every step and prints "stepping_seconds S" (the loop alone).
+ *       output after every step and prints "stepping_seconds S" (the loop alone) and
+ *       "in_fmi_seconds S" (the time inside the FMI calls, without the hand-over to workers).
  *   host instantiate LIBRARY GUID RESOURCE_URI [badstring VR] [steps N]
  *       one instance through a failure path: prints "instance NULL" or "instance ok", then
  *       optionally fmi2SetString with invalid UTF-8 ("setstring status S") and N steps
  *       ("dostep status S").
+ *   host calls LIBRARY GUID RESOURCE_URI N VR,VR,...
+ *       the cost of one call: N fmi2GetReal of one value (cycling through the VRs, as tools
+ *       that read variable by variable do), of all the VRs at once, and fmi2DoStep; prints
+ *       microseconds per call.
  *   host cycles LIBRARY GUID RESOURCE_URI N WARMUP
  *       N instantiate / initialize / step / terminate / free cycles; prints the resident
  *       memory after WARMUP cycles and at the end ("rss_kb A B", "bytes_per_cycle X").
@@ -178,6 +183,7 @@ typedef struct Unit {
     const double *source;             /* the values inputs are taken from for this job */
     long long tstate_first, tstate_last;
     int check_tstate;
+    double in_fmi;                    /* seconds spent in this unit's FMI calls while stepping */
     fmi2Status status;
     const char *failed;
 } Unit;
@@ -278,6 +284,7 @@ static void set_schedules(Unit *u, double t) {
 }
 
 static void do_job(Unit *u, int job) {
+    double t_start = now();
     switch (job) {
     case JOB_INIT: init_unit(u, (int)(u - units)); break;
     case JOB_SET: set_schedules(u, u->t); set_inputs(u, u->source); break;
@@ -297,6 +304,7 @@ static void do_job(Unit *u, int job) {
         }
         break;
     }
+    if (job >= JOB_SET && job <= JOB_SETSTEPGET) u->in_fmi += now() - t_start;
 }
 
 static void *worker(void *arg) {
@@ -476,7 +484,10 @@ static int cmd_run(const char *plan) {
     if (check_tstate)
         for (int i = 0; i < n_units; i++)
             printf("tstate %s %lld %lld\n", units[i].name, units[i].tstate_first, units[i].tstate_last);
+    double in_fmi = 0.0;
+    for (int i = 0; i < n_units; i++) in_fmi += units[i].in_fmi;
     printf("stepping_seconds %.6f\n", elapsed);
+    printf("in_fmi_seconds %.6f\n", in_fmi);
     printf("done\n");
     if (threaded)
         for (int i = 0; i < n_units; i++) {
@@ -556,11 +567,44 @@ static int cmd_cycles(int argc, char **argv) {
     return 0;
 }
 
+/* ------------------------------------------------------------------ call cost --------- */
+
+static int cmd_calls(int argc, char **argv) {
+    if (argc < 5) die(2, "usage: host calls LIBRARY GUID URI N VR[,VR...]");
+    Api api;
+    load(argv[0], &api);
+    long n = atol(argv[3]);
+    fmi2ValueReference vrs[MAXV];
+    int nv = 0;
+    for (char *tok = strtok(argv[4], ","); tok && nv < MAXV; tok = strtok(NULL, ",")) vrs[nv++] = (fmi2ValueReference)atoi(tok);
+    fmi2Component c = api.instantiate("calls", fmi2CoSimulation, argv[1], argv[2], &callbacks, 0, 0);
+    if (!c) die(4, "fmi2Instantiate failed");
+    api.setup(c, 0, 0.0, 0.0, 0, 0.0);
+    api.enter_init(c);
+    api.exit_init(c);
+    double v[MAXV];
+    double t0 = now();
+    for (long k = 0; k < n; k++) api.get_real(c, &vrs[k % nv], 1, v);
+    double t1 = now();
+    for (long k = 0; k < n; k++) api.get_real(c, vrs, (size_t)nv, v);
+    double t2 = now();
+    double t3 = now();
+    for (long k = 0; k < n; k++) api.do_step(c, 0.01 * k, 0.01, 1);
+    double t4 = now();
+    (void)t3;
+    printf("getreal_1_us %.3f\ngetreal_%d_us %.3f\ndostep_us %.3f\n", 1e6 * (t1 - t0) / n, nv,
+           1e6 * (t2 - t1) / n, 1e6 * (t4 - t2) / n);
+    api.terminate(c);
+    api.free_instance(c);
+    return 0;
+}
+
 int main(int argc, char **argv) {
     setvbuf(stdout, NULL, _IOLBF, 0);
     if (argc >= 3 && strcmp(argv[1], "run") == 0) return cmd_run(argv[2]);
     if (argc >= 5 && strcmp(argv[1], "instantiate") == 0) return cmd_instantiate(argc - 2, argv + 2);
     if (argc >= 4 && strcmp(argv[1], "cycles") == 0) return cmd_cycles(argc - 2, argv + 2);
+    if (argc >= 4 && strcmp(argv[1], "calls") == 0) return cmd_calls(argc - 2, argv + 2);
     fprintf(stderr, "usage: host run PLAN | host instantiate LIBRARY GUID URI [badstring VR] [steps N] | "
                     "host cycles LIBRARY GUID URI N WARMUP\n");
     return 2;

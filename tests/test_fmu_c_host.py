@@ -318,6 +318,20 @@ def test_pythonfmus_binary_needs_the_fmu_env_recipe_and_then_churns_thread_state
     assert int(last) > int(first) + 100                 # about 3 new thread states per step
 
 
+def test_with_the_fmu_env_recipe_the_fmus_start_the_preloaded_python(host, scenario, unpacked, built_fmus,
+                                                                     tmp_path):
+    """`fmu-env` chooses the interpreter explicitly: its libpython is preloaded (linked into the
+    process, not started), and the FMU starts that one, with Python's own PYTHONHOME/PATH."""
+    if host_env().libpython is None:
+        pytest.skip("this Python has no shared libpython")
+    out = tmp_path / "host.csv"
+    plan = c_host.write_plan(tmp_path / "plan.txt", scenario, unpacked, csv_path=out, stop_time=FLIGHT_S)
+    r = c_host.run_host(host, "run", plan, env=host_env().environ(c_host.clean_env()))
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert "linked into this process, started by the FMU" in r.stdout
+    _assert_same_flight(c_host.read_csv(out, scenario, unpacked), _master(scenario, built_fmus))
+
+
 def test_print_host_env_gives_shell_exports():
     buf = io.StringIO()
     print_host_env(buf)

@@ -18,7 +18,12 @@ hooks on `AdapterBase`:
 The base class does the rest:
 
 * registers the variables with pythonfmu (value reference = position in the tuple) and
-  keeps every value in one list, so batched get/set are a list comprehension;
+  keeps every value in one store, a dict by name (a component adapter's component holds
+  its values in that same dict); a batched get or set of a tuple of value references is
+  one cached itemgetter or one loop over cached names;
+* enforces FMI 2.0's calling sequence (`LIFECYCLE`): a call out of order returns
+  fmi2Error naming the mode and changes nothing; doStep(t, h) needs a finite t equal to the
+  FMU's time (`TIME_TOLERANCE`) and 0 < h < inf, setupExperiment a finite start time;
 * `to_xml` enriches pythonfmu's bare modelDescription: UnitDefinitions with display
   units, unit/displayUnit/min/max/nominal on every variable, exact start values
   (``repr`` of the double; pythonfmu writes 16 digits), Outputs with dependencies,
@@ -32,12 +37,15 @@ The base class does the rest:
 * never lets an exception out of an FMI callback. pythonfmu 0.7 turns any exception
   into fmi2Fatal (and destroys the Python instance; in doStep the message is lost).
   Instead errors are logged through the FMU logger with fmi2Error status, naming the
-  variable, value and time, and doStep returns False (fmi2Discard). The other calls
-  (set*, setupExperiment, exitInitializationMode, setFMUstate) return the status of what
-  they refused (an `Fmi2Status`; None is OK), which the project's own binary
-  (fmus/native/fmi2_python.c) reports as the call's status. pythonfmu's binary ignores it,
-  so under that binary a refused call is latched and reported by the next doStep; so is a
-  refused get (which returns values, not a status) under either binary.
+  variable, value and time, and doStep returns False (fmi2Discard) for a step that cannot
+  be taken. The other calls (set*, setupExperiment, enter/exitInitializationMode,
+  terminate, setFMUstate), and doStep for a call out of order or with bad arguments,
+  return the status of what they refused (an `Fmi2Status`: fmi2Discard for a refused
+  value, fmi2Error for a call not allowed now; None is OK), which the project's own binary
+  (fmus/native/fmi2_python.c) reports as the call's status. pythonfmu's binary ignores it
+  (and reads doStep's result as a bool), so under that binary a refused call is latched
+  and reported by the next doStep; so is a refused get (which returns values, not a
+  status) under either binary.
 
 The project's binary passes two more constructor arguments: ``fmu_guid`` (the GUID the host
 read from modelDescription.xml, checked against this build's) and ``fmi_binary`` (its
@@ -98,8 +106,23 @@ STATE_HEADER = struct.Struct("<8sHHI32s")
 STATE_MAX_PAYLOAD = 4 * 1024 * 1024
 MAX_MESSAGE = 4096
 
-INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED = "instantiated", "initialization", "stepping", "terminated"
-_MODES = (INSTANTIATED, INITIALIZATION, STEPPING, TERMINATED)
+INSTANTIATED, EXPERIMENT, INITIALIZATION, STEPPING, TERMINATED = (
+    "instantiated", "experiment set up", "initialization", "stepping", "terminated")
+_MODES = (INSTANTIATED, EXPERIMENT, INITIALIZATION, STEPPING, TERMINATED)
+# FMI 2.0 co-simulation's calling sequence: call -> (the modes it may come in, the mode after
+# it). fmi2Reset (the binary makes a fresh instance) returns to INSTANTIATED from any mode.
+LIFECYCLE = {
+    "fmi2SetupExperiment": ((INSTANTIATED,), EXPERIMENT),
+    "fmi2EnterInitializationMode": ((EXPERIMENT,), INITIALIZATION),
+    "fmi2ExitInitializationMode": ((INITIALIZATION,), STEPPING),
+    "fmi2Terminate": ((INITIALIZATION, STEPPING), TERMINATED),
+}
+CALLING_SEQUENCE = ("fmi2Instantiate, fmi2SetupExperiment, fmi2EnterInitializationMode, "
+                    "fmi2ExitInitializationMode, fmi2DoStep..., fmi2Terminate; fmi2Reset starts again")
+# doStep(t, h) must start at the FMU's time to this relative tolerance (of the time, or of h
+# near t = 0): hosts that add up their steps drift by a few ulps per step, never by this much
+TIME_TOLERANCE = 1e-9
+CALL_CACHE_SIZE = 256       # tuples of value references remembered per class (get and set)
 
 
 # pythonfmu 0.7's fmi2Instantiate finds the slave class by executing the slave script again
@@ -234,6 +257,15 @@ def _check_type(kind: str, value, where: str) -> None:
         raise ValueError(f"{where}: value {value!r} is not a valid {kind}")
 
 
+def _finite(value) -> Optional[float]:
+    """float(value) if that is a finite number, else None."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return None
+    return v if v - v == 0.0 else None
+
+
 def _fmt(value: float) -> str:
     """A double as the shortest text that reads back to the same double."""
     return repr(float(value))
@@ -277,13 +309,18 @@ class AdapterBase(Fmi2Slave):
     # derived per class by __init_subclass__
     _SPEC: ClassVar[tuple[Var, ...]]
     _VR: ClassVar[dict[str, int]]
+    _NAMES: ClassVar[tuple[str, ...]]          # value reference -> name (the store's key)
+    _ALL: ClassVar[Any]                        # store -> every value, in value-reference order
     _LAYOUT: ClassVar[str]
     _REAL_VRS: ClassVar[frozenset]
-    _REAL_ONE: ClassVar[dict]
+    _REAL_NAME: ClassVar[dict]
+    _LAZY_NAME: ClassVar[dict]
     _LAZY_VRS: ClassVar[frozenset]
     _STEP_SETTABLE: ClassVar[dict[str, frozenset]]
     _STEP_SETTABLE_REAL: ClassVar[frozenset]
-    _cv = None        # a component adapter's component values (set_real mirrors inputs there)
+    _SETTABLE_REAL_NAME: ClassVar[dict]
+    _GET_CACHE: ClassVar[dict]
+    _SET_CACHE: ClassVar[dict]
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -307,6 +344,8 @@ class AdapterBase(Fmi2Slave):
                                      f"not an input or parameter")
         cls._SPEC = tuple(cls.VARIABLES)
         cls._VR = vr
+        cls._NAMES = tuple(names)
+        cls._ALL = _tuple_getter(cls._NAMES)
         if not cls.MODEL_IDENTIFIER:
             cls.MODEL_IDENTIFIER = cls.__name__
         layout = json.dumps([cls.MODEL_IDENTIFIER, cls.INTERNAL_VERSION,
@@ -315,13 +354,18 @@ class AdapterBase(Fmi2Slave):
         cls._REAL_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == REAL)
         cls._LAZY_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.lazy)
         # tools that read and write one variable per call (OMSimulator does, for every
-        # connection and every recorded signal) take these: Real vr -> lazy?, settable Reals
-        cls._REAL_ONE = {i: v.lazy for i, v in enumerate(cls.VARIABLES) if v.type == REAL}
+        # connection and every recorded signal) take these: Real vr -> name, lazy or not
+        cls._REAL_NAME = {i: v.name for i, v in enumerate(cls.VARIABLES) if v.type == REAL and not v.lazy}
+        cls._LAZY_NAME = {i: v.name for i, v in enumerate(cls.VARIABLES) if v.lazy}
         cls._STEP_SETTABLE = {
             kind: frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == kind and (
                 v.causality == "input" or (v.causality == "parameter" and v.variability == "tunable")))
             for kind in _TYPES}
         cls._STEP_SETTABLE_REAL = cls._STEP_SETTABLE[REAL]
+        cls._SETTABLE_REAL_NAME = {i: cls._NAMES[i] for i in cls._STEP_SETTABLE_REAL}
+        # batched calls name the same value references every step: what each tuple of them
+        # reads or writes is worked out once (see get_real, set_real)
+        cls._GET_CACHE, cls._SET_CACHE = {}, {}
 
     # ------------------------------------------------------------------ lifecycle ----
 
@@ -339,7 +383,9 @@ class AdapterBase(Fmi2Slave):
             raise ValueError(f"fmuGUID {fmu_guid!r} is not this FMU's {{{self.guid}}}: the host read a "
                              f"modelDescription.xml of another build than the code in these resources")
         self._status = None                    # the status of the current call (see _take_status)
-        self._values: list = [_initial_value(v) for v in cls._SPEC]
+        # the one value store: variable name -> value (a component adapter's component keeps
+        # its values in this same dict)
+        self._store: dict = {v.name: _initial_value(v) for v in cls._SPEC}
         self.time: float = 0.0
         self._mode = INSTANTIATED
         self._failed: Optional[str] = None     # persistent: until a successful (re)initialization/restore
@@ -350,10 +396,10 @@ class AdapterBase(Fmi2Slave):
             self.register_variable(self._make_pythonfmu_var(i, v), nested=False)
 
     def _make_pythonfmu_var(self, i: int, v: Var):
-        values = self._values
+        store, name = self._store, v.name
 
         def getter():
-            return values[i]
+            return store[name]
 
         settable = v.causality in ("input", "parameter")
         kwargs = dict(causality=Fmi2Causality[v.causality], variability=Fmi2Variability[v.variability],
@@ -363,24 +409,49 @@ class AdapterBase(Fmi2Slave):
             kwargs["initial"] = Fmi2Initial[v.initial]
         return _TYPES[v.type](v.name, start=v.start, **kwargs)
 
+    def _lifecycle(self, call: str) -> bool:
+        """Whether `call` may come now (FMI 2.0's calling sequence, `LIFECYCLE`); if not, the
+        call is refused with fmi2Error naming the mode and what was expected, and nothing changes."""
+        allowed, _after = LIFECYCLE[call]
+        if self._mode in allowed:
+            return True
+        self._reject(f"{call} called in mode {self._mode!r}; expected in mode "
+                     f"{' or '.join(repr(m) for m in allowed)} ({CALLING_SEQUENCE}); nothing changed",
+                     status=Fmi2Status.error)
+        return False
+
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        try:
-            self.time = float(start_time)
-        except Exception as exc:  # noqa: BLE001 - never raise into the FMI layer
-            self._fail(f"setupExperiment: start time {start_time!r} is not a number ({exc})")
+        if self._lifecycle("fmi2SetupExperiment"):
+            t0 = _finite(start_time)
+            t1 = None if stop_time is None else _finite(stop_time)
+            if t0 is None:
+                self._reject(f"fmi2SetupExperiment: startTime = {start_time!r} s; expected a finite time",
+                             status=Fmi2Status.error)
+            elif stop_time is not None and (t1 is None or t1 < t0):
+                self._reject(f"fmi2SetupExperiment: stopTime = {stop_time!r} s; expected a finite time "
+                             f">= startTime = {t0!r} s", status=Fmi2Status.error)
+            else:
+                self.time = t0
+                self._mode = LIFECYCLE["fmi2SetupExperiment"][1]
         return self._take_status()
 
     def enter_initialization_mode(self):
-        self._mode = INITIALIZATION
+        if self._lifecycle("fmi2EnterInitializationMode"):
+            self._mode = LIFECYCLE["fmi2EnterInitializationMode"][1]
+        return self._take_status()
 
     def exit_initialization_mode(self):
-        self._ensure_initial_state()
-        self._mode = STEPPING
-        self._lazy_dirty = True
+        if self._lifecycle("fmi2ExitInitializationMode"):
+            self._ensure_initial_state()
+            # also after a failed initialization: every doStep then says why (self._failed)
+            self._mode = LIFECYCLE["fmi2ExitInitializationMode"][1]
+            self._lazy_dirty = True
         return self._take_status()
 
     def terminate(self):
-        self._mode = TERMINATED
+        if self._lifecycle("fmi2Terminate"):
+            self._mode = LIFECYCLE["fmi2Terminate"][1]
+        return self._take_status()
 
     def _release(self) -> None:
         """Called by the project's binary at fmi2FreeInstance: the registered variables'
@@ -389,32 +460,52 @@ class AdapterBase(Fmi2Slave):
         self.vars.clear()
         self.__dict__.clear()
 
-    def do_step(self, current_time: float, step_size: float) -> bool:
+    def do_step(self, current_time: float, step_size: float):
+        """fmi2DoStep: True (OK), False (fmi2Discard: a step that cannot be taken, the reason
+        logged) or, from the project's binary, fmi2Error for a call that breaks the calling
+        sequence or its arguments (the FMU is unchanged and may be stepped correctly after)."""
         self._status = None
-        if self._mode is not STEPPING or self._failed is not None or self._pending is not None:
-            return self._refuse_step(current_time)
-        if not 0.0 < step_size < math.inf:
-            self.log_error(f"doStep at t = {current_time!r} s discarded: communication step size "
-                           f"h = {step_size!r} s; expected 0 < h < inf")
-            return False
+        t, h = current_time, step_size
+        if self._mode is not STEPPING:
+            return self._step_error(f"doStep at t = {t!r} s called in mode {self._mode!r}; expected "
+                                    f"after fmi2ExitInitializationMode and before fmi2Terminate")
+        bad = self._step_arguments(t, h)
+        if bad is not None:
+            return self._step_error(f"doStep at t = {t!r} s (h = {h!r} s) refused: {bad}")
+        if self._failed is not None or self._pending is not None:
+            return self._refuse_step(t)
         try:
-            self.step(current_time, step_size)
+            self.step(t, h)
         except Exception as exc:  # noqa: BLE001 - must not reach pythonfmu (fatal, message lost)
-            self._log_exception(f"doStep at t = {current_time!r} s (h = {step_size!r} s) discarded", exc)
+            self._log_exception(f"doStep at t = {t!r} s (h = {h!r} s) discarded", exc)
             return False
-        self.time = current_time + step_size
+        self.time = t + h
         self._lazy_dirty = True
         return True
+
+    def _step_arguments(self, t, h) -> Optional[str]:
+        """What is wrong with doStep(t, h) at the FMU's current time, or None."""
+        if _finite(t) is None:
+            return "the currentCommunicationPoint is not a finite time"
+        if not 0.0 < h < math.inf:
+            return "the communication step size must be 0 < h < inf"
+        now = self.time
+        if abs(t - now) > TIME_TOLERANCE * max(abs(now), h):
+            return (f"the FMU is at t = {now!r} s; a step starts where the previous one ended "
+                    f"(relative tolerance {TIME_TOLERANCE:g}); to go {'back' if t < now else 'ahead'}, "
+                    f"set a saved FMU state or reset")
+        return None
+
+    def _step_error(self, msg: str):
+        self.log_error(msg)
+        return Fmi2Status.error if self._own_binary else False
 
     def _refuse_step(self, t) -> bool:
         if self._pending is not None:
             msg, self._pending = self._pending, None
             self.log_error(f"doStep at t = {t!r} s discarded: {msg}")
-        elif self._failed is not None:
-            self.log_error(f"doStep at t = {t!r} s discarded: {self._failed}")
         else:
-            self.log_error(f"doStep at t = {t!r} s called in mode {self._mode!r}; "
-                           f"expected after exitInitializationMode and before terminate")
+            self.log_error(f"doStep at t = {t!r} s discarded: {self._failed}")
         return False
 
     def _ensure_initial_state(self) -> None:
@@ -431,9 +522,10 @@ class AdapterBase(Fmi2Slave):
         self._failed = None
 
     def _check_parameters(self) -> None:
-        for i, v in enumerate(self._SPEC):
-            if v.causality == "parameter" and not v.in_range(self._values[i]):
-                raise StepRejected(f"parameter {v.name} = {self._values[i]!r} is outside {v.range_text()}")
+        store = self._store
+        for v in self._SPEC:
+            if v.causality == "parameter" and not v.in_range(store[v.name]):
+                raise StepRejected(f"parameter {v.name} = {store[v.name]!r} is outside {v.range_text()}")
 
     # ------------------------------------------------------------------ hooks ----
 
@@ -445,16 +537,17 @@ class AdapterBase(Fmi2Slave):
         raise StepRejected(f"{type(self).__name__} does not implement step()")
 
     def update_lazy(self) -> None:
-        """Write the current values of the lazy outputs into self._values."""
+        """Write the current values of the lazy outputs into the store."""
 
     def internal_state(self) -> dict:
         """JSON-able copy of the internal state beyond the variables (fresh lists)."""
         return {}
 
     def restore_internal(self, internal: dict, values: list) -> None:
-        """Restore what internal_state() returned (checked by validate_internal), before the
-        variables are set to `values` (the snapshot's). Raise StateRejected, having changed
-        nothing, if the state cannot be restored."""
+        """Restore what internal_state() returned (checked by validate_internal); `values` are
+        the snapshot's variable values (value-reference order), which the base class puts
+        into the store afterwards. Raise StateRejected, having changed nothing, if the state
+        cannot be restored."""
 
     @classmethod
     def validate_internal(cls, internal) -> dict:
@@ -482,14 +575,15 @@ class AdapterBase(Fmi2Slave):
         self._status = Fmi2Status.error
         self.log_error(msg)
 
-    def _reject(self, msg: str, latch: bool = False) -> None:
-        """Log an error and make the current call return fmi2Discard; where that status does
-        not reach the host (pythonfmu's binary, or `latch` for a call without a status), the
-        next doStep is discarded with the message."""
+    def _reject(self, msg: str, latch: bool = False, status=Fmi2Status.discard) -> None:
+        """Log an error and make the current call return `status` (fmi2Discard: a refused
+        value; fmi2Error: a call that is not allowed now); where that status does not reach
+        the host (pythonfmu's binary, or `latch` for a call without a status), the next
+        doStep is discarded with the message."""
         if latch or not self._own_binary:
             self._pending = msg[:MAX_MESSAGE]
-        if self._status is None:
-            self._status = Fmi2Status.discard
+        if self._status is None or self._status < status:
+            self._status = status
         self.log_error(msg)
 
     def _take_status(self):
@@ -501,25 +595,59 @@ class AdapterBase(Fmi2Slave):
         self.log_error(f"{context}: {_describe(exc)}")
 
     # ------------------------------------------------------------------ get/set ----
+    #
+    # Batched calls: the project's binary passes the value references as a tuple (the same
+    # tuple object for the same references), so what a tuple reads or writes is looked up
+    # in a per-class cache: one itemgetter over the store for a get (returned as the tuple it
+    # gives; the binary reads any sequence), the names for a set. pythonfmu's binary passes
+    # lists (not hashable) and wants a list back: the general path below serves those.
 
     def get_real(self, vrs):
         if len(vrs) == 1 and self._mode is not INITIALIZATION:
-            lazy = self._REAL_ONE.get(vrs[0])
-            if lazy is not None:
-                if lazy and self._lazy_dirty:
+            name = self._REAL_NAME.get(vrs[0])
+            if name is not None:
+                return [self._store[name]]
+            name = self._LAZY_NAME.get(vrs[0])
+            if name is not None:
+                if self._lazy_dirty:
                     self._refresh_lazy()
-                return [self._values[vrs[0]]]
+                return [self._store[name]]
         if self._mode is INITIALIZATION and self._init_dirty:
             self._ensure_initial_state()
-        if self._lazy_dirty and not self._LAZY_VRS.isdisjoint(vrs):
-            self._refresh_lazy()
-        try:
-            if self._REAL_VRS.issuperset(vrs):
-                values = self._values
-                return [values[i] for i in vrs]
-        except TypeError:
-            pass
+        # (no try/except here: in this function it would slow the one-variable path above)
+        entry = (self._GET_CACHE.get(vrs) or self._batched_getter(vrs)) if type(vrs) is tuple \
+            else self._list_getter(vrs)
+        if entry is not None:
+            get, lazy = entry
+            if lazy and self._lazy_dirty:
+                self._refresh_lazy()
+            return get(self._store)
         return self._get_checked(vrs, REAL)
+
+    def _list_getter(self, vrs):
+        """(store -> list of the values, any lazy output?) for a list of Real value references
+        (pythonfmu's binary, Python callers), not cached; None if one is not a Real variable."""
+        try:
+            if not self._REAL_VRS.issuperset(vrs):
+                return None
+        except TypeError:                                # unhashable items: the checked path says so
+            return None
+        names = [self._NAMES[i] for i in vrs]
+        return (lambda store: [store[n] for n in names]), not self._LAZY_VRS.isdisjoint(vrs)
+
+    @classmethod
+    def _batched_getter(cls, vrs: tuple):
+        """(store -> tuple of the values, any lazy output?) for a tuple of Real value references,
+        cached; None if one of them is not a Real variable."""
+        try:
+            if not vrs or not cls._REAL_VRS.issuperset(vrs):
+                return None
+        except TypeError:
+            return None
+        entry = (_tuple_getter([cls._NAMES[i] for i in vrs]), not cls._LAZY_VRS.isdisjoint(vrs))
+        if len(cls._GET_CACHE) < CALL_CACHE_SIZE:
+            cls._GET_CACHE[vrs] = entry
+        return entry
 
     def get_integer(self, vrs):
         return self._get_checked(vrs, INTEGER)
@@ -537,6 +665,7 @@ class AdapterBase(Fmi2Slave):
             self._refresh_lazy()
         out = []
         status = self._status       # a get carries no status: its refusals show in the next doStep
+        store, names = self._store, self._NAMES
         for vr in vrs:
             v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
             if v is None or v.type != kind:
@@ -544,38 +673,44 @@ class AdapterBase(Fmi2Slave):
                 self._reject(f"get{kind}: value reference {vr!r} is {what}, not a {kind}", latch=True)
                 out.append(_placeholder(kind))
             else:
-                out.append(self._values[vr])
+                out.append(store[names[vr]])
         self._status = status
         return out
 
     def set_real(self, vrs, values):
         if self._mode is STEPPING:
-            if len(vrs) == 1 and vrs[0] in self._STEP_SETTABLE_REAL:
-                vr = vrs[0]
-                self._values[vr] = values[0]
-                if self._cv is not None:
-                    self._cv[self._NAMES[vr]] = values[0]
-                self._lazy_dirty = True
-                return None
-            try:
-                if self._STEP_SETTABLE[REAL].issuperset(vrs):
-                    # the hot path of a master: no per-value checks (the step checks its
-                    # inputs); a component adapter mirrors the values into its component
-                    store, cv = self._values, self._cv
-                    if cv is None:
-                        for i, value in zip(vrs, values):
-                            store[i] = value
-                    else:
-                        names = self._NAMES
-                        for i, value in zip(vrs, values):
-                            store[i] = value
-                            cv[names[i]] = value
+            # the hot path of a master: no per-value checks (the step checks its inputs)
+            if len(vrs) == 1:
+                name = self._SETTABLE_REAL_NAME.get(vrs[0])
+                if name is not None:
+                    self._store[name] = values[0]
                     self._lazy_dirty = True
-                    return
-            except TypeError:
-                pass
+                    return None
+            else:
+                names = (self._SET_CACHE.get(vrs) or self._batched_setter(vrs)) if type(vrs) is tuple \
+                    else self._batched_setter(vrs, cache=False)
+                if names is not None:
+                    store = self._store
+                    for name, value in zip(names, values):
+                        store[name] = value
+                    self._lazy_dirty = True
+                    return None
         self._set_checked(vrs, values, REAL)
         return self._take_status()
+
+    @classmethod
+    def _batched_setter(cls, vrs, cache: bool = True):
+        """The names of value references that can all be set while stepping (Real inputs,
+        tunable Real parameters), cached for a tuple; None otherwise."""
+        try:
+            if not vrs or not cls._STEP_SETTABLE_REAL.issuperset(vrs):
+                return None
+        except TypeError:
+            return None
+        names = tuple(cls._NAMES[i] for i in vrs)
+        if cache and len(cls._SET_CACHE) < CALL_CACHE_SIZE:
+            cls._SET_CACHE[tuple(vrs)] = names
+        return names
 
     def set_integer(self, vrs, values):
         self._set_checked(vrs, values, INTEGER)
@@ -594,48 +729,49 @@ class AdapterBase(Fmi2Slave):
             v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
             if v is None or v.type != kind:
                 what = "no variable" if v is None else f"variable {v.name} of type {v.type}"
-                self._reject(f"set{kind}: value reference {vr!r} is {what}, not a {kind}; value ignored")
+                self._reject(f"set{kind}: value reference {vr!r} is {what}, not a {kind}; value ignored",
+                             status=Fmi2Status.error)
                 continue
             self._set_one(vr, value)
 
     def _set_one(self, i: int, value) -> None:
         v = self._SPEC[i]
+        mode = self._mode
+        if v.causality not in ("input", "parameter"):
+            self._reject(f"{v.name} has causality {v.causality} and cannot be set (value {value!r} ignored)",
+                         status=Fmi2Status.error)
+            return
+        if mode is TERMINATED:
+            self._reject(f"{v.name} cannot be set after fmi2Terminate (value {value!r} ignored; "
+                         f"fmi2Reset starts again)", status=Fmi2Status.error)
+            return
+        if v.causality == "parameter" and v.variability == "fixed" and mode is STEPPING:
+            self._reject(f"parameter {v.name} is fixed: it can be set only before "
+                         f"exitInitializationMode (at t = {self.time!r} s, value {value!r} ignored)",
+                         status=Fmi2Status.error)
+            return
         try:
             value = _coerce(v.type, value)
         except (TypeError, ValueError, OverflowError):
             self._reject(f"{v.name} = {value!r} is not a valid {v.type}; value ignored")
             return
-        if v.causality == "input":
-            pass
-        elif v.causality == "parameter":
-            if v.variability == "fixed" and self._mode not in (INSTANTIATED, INITIALIZATION):
-                self._reject(f"parameter {v.name} is fixed: it can be set only before "
-                             f"exitInitializationMode (at t = {self.time!r} s, value {value!r} ignored)")
-                return
-            if self._mode in (STEPPING, TERMINATED) and not v.in_range(value):
-                self._reject(f"parameter {v.name} = {value!r} at t = {self.time!r} s is outside "
-                             f"{v.range_text()}; value ignored")
-                return
-        else:
-            self._reject(f"{v.name} has causality {v.causality} and cannot be set (value {value!r} ignored)")
+        if v.causality == "parameter" and mode is STEPPING and not v.in_range(value):
+            self._reject(f"parameter {v.name} = {value!r} at t = {self.time!r} s is outside "
+                         f"{v.range_text()}; value ignored")
             return
-        self._values[i] = value
+        self._store[v.name] = value
         self._lazy_dirty = True
-        if self._mode is not STEPPING:
+        if mode is not STEPPING:
             self._init_dirty = True
-        else:
-            self._accepted(i, value)
-
-    def _accepted(self, i: int, value) -> None:
-        """Hook: value i was accepted while stepping (an input or a tunable parameter)."""
 
     def _refresh_lazy(self) -> None:
         self._lazy_dirty = False
         try:
             self.update_lazy()
         except Exception as exc:  # noqa: BLE001
+            store, names = self._store, self._NAMES
             for i in self._LAZY_VRS:
-                self._values[i] = math.nan
+                store[names[i]] = math.nan
             self.log_warning(f"derived outputs at t = {self.time!r} s set to NaN: {_describe(exc)}")
 
     # ------------------------------------------------------------------ FMU state ----
@@ -643,7 +779,7 @@ class AdapterBase(Fmi2Slave):
     def _get_fmu_state(self):
         try:
             return {
-                "values": list(self._values), "time": self.time, "mode": self._mode,
+                "values": list(self._ALL(self._store)), "time": self.time, "mode": self._mode,
                 "failed": self._failed, "pending": self._pending,
                 "lazy_dirty": self._lazy_dirty, "init_dirty": self._init_dirty,
                 "internal": self.internal_state(),
@@ -666,7 +802,7 @@ class AdapterBase(Fmi2Slave):
         except Exception as exc:  # noqa: BLE001
             self._fail(f"setFMUstate failed, the FMU state is undefined: {_describe(exc)}")
             return self._take_status()
-        self._values[:] = state["values"]
+        self._store.update(zip(self._NAMES, state["values"]))
         self.time = state["time"]
         self._mode = state["mode"]
         self._failed = state["failed"]
@@ -906,19 +1042,6 @@ def _tuple_getter(names):
     return itemgetter(*names)
 
 
-def _runs(pairs):
-    """[(vr, name)] -> [(first vr, last vr + 1, getter)] over runs of consecutive value references."""
-    runs, cur = [], []
-    for vr, name in pairs:
-        if cur and vr != cur[-1][0] + 1:
-            runs.append(cur)
-            cur = []
-        cur.append((vr, name))
-    if cur:
-        runs.append(cur)
-    return tuple((r[0][0], r[-1][0] + 1, _tuple_getter([n for _, n in r])) for r in runs)
-
-
 class ComponentAdapter(AdapterBase):
     """An FMU over a component of `models.components`: no model logic of its own.
 
@@ -927,32 +1050,32 @@ class ComponentAdapter(AdapterBase):
     `component_variables`) and optionally ``RESOURCE_DEFAULTS`` = {String parameter:
     file in the FMU's resources used when the parameter is left empty}.
 
-    Data flow. The variables live in the adapter's value list (what FMI get/set see,
-    what the FMU state snapshots); the component holds the same values by name:
+    Data flow. There is one value store, the adapter's dict (what FMI get/set read and
+    write, what the FMU state snapshots), and the component is built on it: the component's
+    ``values`` is that same dict, so nothing is copied between the two.
 
-    * initialization: a fresh component gets every parameter and input (`Component.set`),
-      then `initialize(t0)`; its outputs are copied into the value list;
-    * stepping: an accepted input or tunable parameter is written through to the
-      component's ``values`` at once (only what the master sets, nothing per step);
-      `do_step` is the component's; afterwards its non-lazy outputs are copied back
-      (one C-level itemgetter per run of consecutive value references);
+    * initialization: a component is made on the store (`Component(values=store)`), every
+      parameter and input is validated by its ``set`` (types, a String's choices), then
+      `initialize(t0)` writes its outputs into the store;
+    * stepping: a set writes the store, `do_step` is the component's and writes its outputs
+      there;
     * lazy outputs: the component's ``derived()`` when one of them is read after a change;
     * FMU state: the component's own ``get_state()`` (JSON-able, whatever internal state it
       has: integrator state, turbulence generator, guidance) without its ``values``, which
       the variables carry; restored in place when the snapshot's fixed parameters are the
       ones the component was initialized with, otherwise into a component initialized with
-      them; a component that refuses the state (its set_state validates) is rolled back.
+      them on a scratch copy, which then moves onto the store; a component that refuses the
+      state (its set_state validates) is rolled back.
     """
 
     COMPONENT: ClassVar[Any] = None
     FMI: ClassVar[dict] = {}
     RESOURCE_DEFAULTS: ClassVar[dict] = {}
 
-    _NAMES: ClassVar[tuple]
-    _PUSH: ClassVar[tuple]
-    _OUT_RUNS: ClassVar[tuple]
-    _LAZY_PAIRS: ClassVar[tuple]
-    _FIXED: ClassVar[tuple]
+    _PARAMETERS: ClassVar[tuple]
+    _INPUT_STARTS: ClassVar[dict]
+    _LAZY_NAMES: ClassVar[tuple]
+    _FIXED_NAMES: ClassVar[tuple]
 
     def __init_subclass__(cls, **kwargs):
         comp = cls.__dict__.get("COMPONENT")
@@ -970,26 +1093,21 @@ class ComponentAdapter(AdapterBase):
             v = spec[cls._VR[name]] if name in cls._VR else None
             if v is None or v.type != STRING or v.causality != "parameter":
                 raise ValueError(f"{cls.__name__}: RESOURCE_DEFAULTS names {name!r}, not a String parameter")
-        cls._NAMES = tuple(v.name for v in spec)
-        cls._PUSH = tuple((i, v.name) for i, v in enumerate(spec) if v.causality in ("parameter", "input"))
-        cls._OUT_RUNS = _runs([(i, v.name) for i, v in enumerate(spec) if v.causality == "output" and not v.lazy])
-        cls._LAZY_PAIRS = tuple((i, v.name) for i, v in enumerate(spec) if v.lazy)
-        cls._FIXED = tuple(i for i, v in enumerate(spec) if v.causality == "parameter" and v.variability == "fixed")
-        if cls._LAZY_PAIRS and not callable(getattr(comp, "derived", None)):
+        cls._PARAMETERS = tuple(v.name for v in spec if v.causality == "parameter")
+        cls._INPUT_STARTS = {v.name: v.start for v in spec if v.causality == "input"}
+        cls._LAZY_NAMES = tuple(v.name for v in spec if v.lazy)
+        cls._FIXED_NAMES = tuple(v.name for v in spec if v.causality == "parameter" and v.variability == "fixed")
+        if cls._LAZY_NAMES and not callable(getattr(comp, "derived", None)):
             raise ValueError(f"{cls.__name__}: lazy outputs need {comp.__name__}.derived()")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.comp = None            # the component, once initialized
-        self._cv = None             # its values dict (replaced by its set_state: re-read then)
+        self.comp = None            # the component (on the store), once initialized
         self._comp_key = None       # the fixed parameters it was initialized with
 
     # ---- helpers --------------------------------------------------------------------
-    def _attach(self, comp, key) -> None:
-        self.comp, self._cv, self._comp_key = comp, comp.values, key
-
-    def _key(self, values) -> tuple:
-        return tuple(values[i] for i in self._FIXED)
+    def _key(self, values: dict) -> tuple:
+        return tuple(values[n] for n in self._FIXED_NAMES)
 
     def resource_path(self, name: str) -> str:
         """Absolute path of a file in this instance's resources folder (raises if missing)."""
@@ -1006,54 +1124,37 @@ class ComponentAdapter(AdapterBase):
             raise StepRejected(f"the FMU resource {path!r} is missing")
         return path
 
-    def _component_value(self, i: int, value):
-        name = self._NAMES[i]
-        if name in self.RESOURCE_DEFAULTS and not value.strip():
-            return self.resource_path(self.RESOURCE_DEFAULTS[name])
-        return value
-
-    def _new_component(self, values, inputs: bool = True):
-        comp = self.COMPONENT()
-        for i, name in self._PUSH:
-            if inputs or self._SPEC[i].causality == "parameter":
-                comp.set(name, self._component_value(i, values[i]))
+    def _new_component(self, values: dict, inputs: bool = True):
+        """A component on the store `values`, its parameters (and inputs) validated there."""
+        comp = self.COMPONENT(values)
+        comp.default_files = {name: self.resource_path(file) for name, file in self.RESOURCE_DEFAULTS.items()
+                              if not values[name].strip()}
+        for name in self._PARAMETERS + (tuple(self._INPUT_STARTS) if inputs else ()):
+            comp.set(name, values[name])
         return comp
-
-    def _pull_outputs(self) -> None:
-        v, cv = self._values, self._cv
-        for a, b, get in self._OUT_RUNS:
-            v[a:b] = get(cv)
 
     # ---- AdapterBase hooks --------------------------------------------------------------
     def initialize(self) -> None:
-        comp = self._new_component(self._values)
+        store = self._store
+        comp = self._new_component(store)
         comp.initialize(self.time)
-        self._attach(comp, self._key(self._values))
-        self._pull_outputs()
+        self.comp, self._comp_key = comp, self._key(store)
 
     def step(self, t: float, h: float) -> None:
         comp = self.comp
         if comp is None:
             raise StepRejected("the component is not initialized")
         comp.do_step(t, h)
-        v, cv = self._values, self._cv
-        for a, b, get in self._OUT_RUNS:
-            v[a:b] = get(cv)
 
     def update_lazy(self) -> None:
-        v = self._values
+        store = self._store
         if self.comp is None or not self.comp.initialized:
-            for i, _name in self._LAZY_PAIRS:
-                v[i] = math.nan
+            for name in self._LAZY_NAMES:
+                store[name] = math.nan
             return
         d = self.comp.derived()
-        for i, name in self._LAZY_PAIRS:
-            v[i] = d[name]
-
-    def _accepted(self, i: int, value) -> None:
-        if self._cv is not None:
-            self._cv[self._NAMES[i]] = value
-
+        for name in self._LAZY_NAMES:
+            store[name] = d[name]
 
     # ---- FMU state ----------------------------------------------------------------------
     def internal_state(self) -> dict:
@@ -1078,11 +1179,11 @@ class ComponentAdapter(AdapterBase):
     def restore_internal(self, internal, values) -> None:
         c = internal["component"]
         if c is None:
-            self.comp, self._cv, self._comp_key = None, None, None
+            self.comp, self._comp_key = None, None
             return
         full = json.loads(json.dumps(c, allow_nan=True))        # never alias the snapshot
         full["values"] = dict(zip(self._NAMES, values))
-        key = self._key(values)
+        key = self._key(full["values"])
         comp = self.comp
         if comp is not None and key == self._comp_key:
             backup = comp.get_state()
@@ -1090,20 +1191,22 @@ class ComponentAdapter(AdapterBase):
                 comp.set_state(full)
             except Exception as exc:  # noqa: BLE001 - the component validates; roll back
                 comp.set_state(backup)
-                self._attach(comp, self._comp_key)
                 raise StateRejected(_describe(exc)) from None
-            self._attach(comp, key)
             return
         # another configuration (or none yet): a component initialized with the snapshot's
-        # parameters (inputs at their start values: they only shape the state it replaces)
+        # parameters on a scratch store (inputs at their start values: they only shape the
+        # state it replaces); it moves onto the store once it took the state
         try:
-            fresh = self._new_component(values, inputs=False)
+            scratch = dict(full["values"])
+            scratch.update(self._INPUT_STARTS)
+            fresh = self._new_component(scratch, inputs=False)
             fresh.initialize(float(c.get("time", 0.0)) if isinstance(c.get("time"), (int, float))
                              else 0.0)
             fresh.set_state(full)
         except Exception as exc:  # noqa: BLE001
             raise StateRejected(f"cannot rebuild the component for this state: {_describe(exc)}") from None
-        self._attach(fresh, key)
+        fresh.use_store(self._store)
+        self.comp, self._comp_key = fresh, key
 
 
 def _initial_value(v: Var):

@@ -28,7 +28,7 @@ _BUILD = {"package": "parafoil_cosim.models", "common": "parafoil_cosim.fmus.com
 
 _common = importlib.import_module(_BUILD["common"])
 # every module the FMU uses, now (see import_package): what the host needs follows from these
-models = _common.import_package(_BUILD["package"], ("components", "dynamics", "vehicle", "integrators", "trim"))
+models = _common.import_package(_BUILD["package"], ("components", "dynamics", "vehicle", "files", "integrators", "trim"))
 components = models["components"]
 dynamics = models["dynamics"]
 DefaultExperiment = importlib.import_module("pythonfmu.default_experiment").DefaultExperiment
@@ -69,10 +69,11 @@ class Parafoil9DOF(_common.ComponentAdapter):
     FMI = FMI
     RESOURCE_DEFAULTS = {"vehicle_file": "vehicle.json"}
     BUNDLE = _BUILD["package"]
-    INTERNAL_VERSION = 2
+    INTERNAL_VERSION = 3
     description = ("9-DOF parafoil-payload model (Prakash & Ananthkrishnan): canopy and payload "
                    "rotating freely about the joint C, apparent mass, table aerodynamics; "
-                   "RK4 with the inputs held over each communication step")
+                   "RK4 with the inputs held over each communication step, sub-stepped within "
+                   "RK4's stability limit")
     author = "parafoil-cosim"
     version = _BUILD.get("version", "source")
     license = "MIT"

@@ -11,12 +11,21 @@ Life cycle (as an FMI slave): construct -> set parameters/start values ->
 `do_step` raises ModelInputError (naming the variable, value and time) on bad input
 or a failed step and leaves the component's state as it was before the step.
 `get_state()`/`set_state()` capture everything as JSON-serialisable plain values.
+
+The values live in one dict by name (`values`), which a component may be given at
+construction and keeps for its life (`set_state` restores into it): an FMU adapter hands
+its own store over, so the FMU's variables and the component's values are one object.
+
+Inputs are checked once per step, and at initialization, against their declarations
+(`check_inputs`: finite, within min/max): the declared ranges are the rule.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
+from operator import itemgetter, le
 from typing import Any
 
 from .errors import ModelInputError
@@ -52,7 +61,6 @@ class Var:
 def _vehicle(path: str, mu: float):
     """The vehicle of a file (empty: the built-in one), rigged at mu."""
     from .vehicle import default_vehicle, load_vehicle
-    path = path.strip()
     return (load_vehicle(path) if path else default_vehicle()).with_rigging(mu)
 
 
@@ -75,17 +83,79 @@ class _DeclaredOnFirstUse:
         return self._value
 
 
+_FLOAT_MAX = sys.float_info.max
+
+
+def _getter(names):
+    """A function dict -> tuple of the values of `names` (operator.itemgetter, always a tuple)."""
+    if len(names) == 1:
+        name = names[0]
+        return lambda d: (d[name],)
+    return itemgetter(*names)
+
+
+def _input_check(cls):
+    """The check of every numeric input of `cls` against its declaration, built once per class:
+    a function (values, t) -> the values of the inputs that have a declared range, in
+    declaration order, that raises ModelInputError naming the first input that is not finite
+    or outside its [min, max].
+
+    One itemgetter and two C-level comparison sweeps for the inputs with a range (a missing
+    end is the largest finite double, so NaN and inf fail), one sum for those without (a sum
+    is finite exactly when its terms are, unless finite terms overflow it: then the slow path
+    below, which names the offending input, finds none and the values pass).
+    """
+    inputs = tuple(v for v in cls.VARIABLES if v.causality == "input" and v.type in ("Real", "Integer"))
+    bounded = tuple(v for v in inputs if v.min is not None or v.max is not None)
+    free = tuple(v for v in inputs if v.min is None and v.max is None)
+    lo = tuple(-_FLOAT_MAX if v.min is None else v.min for v in bounded)
+    hi = tuple(_FLOAT_MAX if v.max is None else v.max for v in bounded)
+    get_bounded = _getter([v.name for v in bounded]) if bounded else (lambda d: ())
+    get_free = _getter([v.name for v in free]) if free else None
+    model, isfinite = cls.MODEL_NAME, math.isfinite
+
+    def explain(values, t):
+        for v in inputs:
+            x = values[v.name]
+            if x != x or x in (math.inf, -math.inf):
+                raise ModelInputError(f"{model}: input {v.name} = {x} at t = {t:.6g} s is not finite")
+            if (v.min is not None and x < v.min) or (v.max is not None and x > v.max):
+                unit = "" if v.unit in ("", "1") else f" {v.unit}"
+                lo_, hi_ = ("-inf" if v.min is None else v.min), ("inf" if v.max is None else v.max)
+                raise ModelInputError(f"{model}: input {v.name} = {x}{unit} at t = {t:.6g} s is outside "
+                                      f"[{lo_}, {hi_}]{unit} ({v.description})")
+
+    def check(values, t):
+        b = get_bounded(values)
+        if not (all(map(le, lo, b)) and all(map(le, b, hi))
+                and (get_free is None or isfinite(sum(get_free(values))))):
+            explain(values, t)
+        return b
+
+    return check
+
+
 class Component:
     """Base class: holds the variable values by name and checks what is set."""
 
     MODEL_NAME = "Component"
     VARIABLES: tuple[Var, ...] = ()
 
-    def __init__(self):
+    def __init__(self, values: dict | None = None):
+        cls = type(self)
+        if "_check_inputs" not in cls.__dict__:
+            cls._check_inputs = staticmethod(_input_check(cls))
         self._vars = {v.name: v for v in self.VARIABLES}
-        self.values: dict[str, Any] = {v.name: v.start for v in self.VARIABLES}
+        if values is None:
+            values = {v.name: v.start for v in self.VARIABLES}
+        elif set(values) != set(self._vars):
+            raise ModelInputError(f"{self.MODEL_NAME}: the value store holds {sorted(values)}, "
+                                  f"not this component's variables")
+        self.values: dict[str, Any] = values
         self.time = 0.0
         self.initialized = False
+        # String parameter -> file used when it is empty (an FMU's resources)
+        self.default_files: dict[str, str] = {}
 
     # ----- variable access -----
     def set(self, name: str, value):
@@ -104,14 +174,21 @@ class Component:
     def names(self, causality: str) -> list[str]:
         return [v.name for v in self.VARIABLES if v.causality == causality]
 
-    def check_range(self, name: str, value: float, t: float):
-        """Raise ModelInputError if an input is NaN or outside its declared range."""
-        var = self._vars[name]
-        if value != value or value in (math.inf, -math.inf):
-            raise ModelInputError(f"{self.MODEL_NAME}: input {name} = {value} at t = {t:.6g} s is not finite")
-        if (var.min is not None and value < var.min) or (var.max is not None and value > var.max):
-            raise ModelInputError(f"{self.MODEL_NAME}: input {name} = {value} at t = {t:.6g} s is outside "
-                                  f"[{var.min}, {var.max}] {var.unit}")
+    def check_inputs(self, t: float) -> tuple:
+        """Raise ModelInputError if an input is not finite or outside its declared range (the
+        message names it, its value, the time and the range); returns the values of the
+        inputs with a declared range, in declaration order."""
+        return self._check_inputs(self.values, t)
+
+    def use_store(self, store: dict) -> None:
+        """Keep the values in `store` from now on (it takes the current ones)."""
+        store.update(self.values)
+        self.values = store
+
+    def file_parameter(self, name: str) -> str:
+        """The file a String parameter names, or the default file for it when it is empty."""
+        path = self.values[name].strip()
+        return path or self.default_files.get(name, "")
 
     # ----- life cycle (overridden) -----
     def initialize(self, t0: float = 0.0):
@@ -144,7 +221,8 @@ class Component:
         return new, float(t), bool(state.get("initialized", True))
 
     def _commit(self, parsed):
-        self.values, self.time, self.initialized = parsed
+        values, self.time, self.initialized = parsed
+        self.values.update(values)          # into the same store
 
 
 def _coerce(model, var: Var, value):
@@ -173,14 +251,23 @@ def _coerce(model, var: Var, value):
 # Parafoil9DOF
 # ==========================================================================================
 
+# Heights. Below the plant's density floor (dynamics.RHO_RANGE) its aerodynamics do not hold;
+# the atmosphere reaches that floor near 21 km above sea level on the hottest day it takes
+# (atmosphere.DT_MAX), so the start height above the ground and the field elevation are
+# bounded to keep their sum at 20 km. The wind's own height input reaches the top of its
+# atmosphere from the highest field.
+FIELD_ELEVATION_MAX = 5000.0    # m above sea level: above the highest airfields
+H0_MAX = 15000.0                # m above the ground
+
+
 def _plant_variables():
-    from .dynamics import DELTA_A_MAX, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS
+    from .dynamics import INPUT_NAMES, INPUT_RANGES, INPUT_UNITS, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS
     v = [
         Var("mu", "parameter", start=9.0 * DEG, unit="rad", display_unit="deg",
             min=-0.5, max=0.5, description="rigging angle (positive nose down)"),
         Var("x0_n", "parameter", start=0.0, unit="m", description="initial position of the joint C, north"),
         Var("y0_e", "parameter", start=0.0, unit="m", description="initial position of the joint C, east"),
-        Var("h0", "parameter", start=1000.0, unit="m", min=0.0, max=30000.0,
+        Var("h0", "parameter", start=1000.0, unit="m", min=0.0, max=H0_MAX,
             description="initial height of the joint C above the ground"),
         Var("psi0", "parameter", start=0.0, unit="rad", display_unit="deg", min=-2 * math.pi,
             max=2 * math.pi, description="initial heading of canopy and payload"),
@@ -190,22 +277,22 @@ def _plant_variables():
         Var("V0", "parameter", start=12.0, unit="m/s", min=0.0, max=100.0,
             description="initial airspeed along the heading when start_trimmed is false"),
         Var("n_substeps", "parameter", type="Integer", start=1, min=1, max=1000,
-            description="RK4 sub-steps per communication step"),
+            description="RK4 sub-steps per communication step, at least (more where the step "
+                        "exceeds half the plant's RK4 stability limit)"),
         Var("vehicle_file", "parameter", type="String", start="",
             description="vehicle file (TOML); empty: the built-in 135 kg vehicle"),
-        Var("delta_a", "input", start=0.0, unit="1", min=-DELTA_A_MAX, max=DELTA_A_MAX,
-            description="asymmetric brake d/c, positive = right brake"),
-        Var("delta_s", "input", start=0.0, unit="1", min=0.0, max=1.0,
-            description="symmetric brake, 0 none .. 1 full"),
-        Var("wind_n", "input", start=0.0, unit="m/s", min=-100.0, max=100.0,
-            description="wind (velocity of the air mass) at the vehicle, north"),
-        Var("wind_e", "input", start=0.0, unit="m/s", min=-100.0, max=100.0,
-            description="wind at the vehicle, east"),
-        Var("wind_d", "input", start=0.0, unit="m/s", min=-100.0, max=100.0,
-            description="wind at the vehicle, down"),
-        Var("rho", "input", start=1.225, unit="kg/m3", min=0.05, max=2.0,
-            description="air density at the vehicle"),
     ]
+    # the inputs in the model's order, each with its range (the plant's u)
+    starts = {"rho": 1.225}
+    meaning = {"delta_a": "asymmetric brake d/c, positive = right brake",
+               "delta_s": "symmetric brake, 0 none .. 1 full",
+               "wind_n": "wind (velocity of the air mass) at the vehicle, north",
+               "wind_e": "wind at the vehicle, east", "wind_d": "wind at the vehicle, down",
+               "rho": "air density at the vehicle"}
+    for name, unit in zip(INPUT_NAMES, INPUT_UNITS):
+        lo, hi = INPUT_RANGES[name]
+        v.append(Var(name, "input", start=starts.get(name, 0.0), unit=unit, min=lo, max=hi,
+                     description=meaning[name]))
     for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
         v.append(Var(name, "output", start=0.0, unit=unit, display_unit=_angle(unit), description=desc))
     v += [
@@ -223,28 +310,36 @@ def _plant_variables():
 
 
 class ParafoilComponent(Component):
-    """The 9-DOF parafoil-payload plant (models.dynamics) integrated by RK4."""
+    """The 9-DOF parafoil-payload plant (models.dynamics) integrated by RK4.
+
+    Each step takes at least ``n_substeps`` RK4 sub-steps, more where a sub-step would leave
+    RK4's stability region at the plant's fastest mode (`integrators.SubstepGuard`); a step
+    needing more than its cap is refused naming the largest step accepted.
+    """
 
     MODEL_NAME = "Parafoil9DOF"
     VARIABLES = _plant_variables()
-    INPUTS = ("delta_a", "delta_s", "wind_n", "wind_e", "wind_d", "rho")
+    INPUTS = tuple(v.name for v in VARIABLES if v.causality == "input")     # dynamics.INPUT_NAMES
     DERIVED = ("alpha_p", "beta_p", "V_a", "gamma", "ground_speed", "F_c_n", "F_c_e", "F_c_d")
 
-    def __init__(self):
-        super().__init__()
+    def __init__(self, values: dict | None = None):
+        super().__init__(values)
         from .dynamics import STATE_NAMES
+        from .integrators import SubstepGuard, integrate_step
         self.state_names = STATE_NAMES
         self.x: list[float] = [0.0] * len(STATE_NAMES)
         self.params = None
+        self.substep_guard = SubstepGuard()
+        self._integrate = integrate_step
         self._derived_valid = False
 
     def initialize(self, t0: float = 0.0):
-        from .dynamics import check_inputs, check_state, model_params
+        from .dynamics import check_state, model_params
         from .trim import trim
         val = self.values
-        vehicle = _vehicle(val["vehicle_file"], val["mu"])
+        vehicle = _vehicle(self.file_parameter("vehicle_file"), val["mu"])
         self.params = model_params(vehicle)
-        u = check_inputs([val[n] for n in self.INPUTS], f"{self.MODEL_NAME} start values")
+        u = self.check_inputs(t0)
         da, ds, wn, we, wd, rho = u
         if val["start_trimmed"]:
             tr = trim(da, ds, vehicle=vehicle, rho=rho)
@@ -258,6 +353,7 @@ class ParafoilComponent(Component):
         x[16] += we
         x[17] += wd
         self.x = check_state(x, f"{self.MODEL_NAME} initial state")
+        self.substep_guard.estimate(self.x, u, self.params)
         self._publish()
         super().initialize(t0)
 
@@ -290,33 +386,35 @@ class ParafoilComponent(Component):
         return self.values[name]
 
     def do_step(self, t: float, h: float):
-        from .integrators import integrate_step
-        val = self.values
-        u = [val["delta_a"], val["delta_s"], val["wind_n"], val["wind_e"], val["wind_d"], val["rho"]]
-        for name, value in zip(self.INPUTS, u):
-            if not (self._vars[name].min <= value <= self._vars[name].max):
-                self.check_range(name, value, t)
-        self.x = integrate_step(self.x, u, self.params, t, h, val["n_substeps"])
+        u = self._check_inputs(self.values, t)      # every input has a range: u, in INPUTS order
+        x, params = self.x, self.params
+        n = self.substep_guard.substeps(x, u, params, h, self.values["n_substeps"])
+        self.x = self._integrate(x, u, params, t, h, n)
         self.time = t + h
         self._publish()
 
     def get_state(self) -> dict:
         s = super().get_state()
         s["x"] = list(self.x)
+        s["substep_guard"] = self.substep_guard.get_state()
         return s
 
     def set_state(self, state: dict):
+        from .integrators import SubstepGuard
         x = state.get("x") if isinstance(state, dict) else None
         if (not isinstance(x, list) or len(x) != len(self.state_names)
                 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in x)):
             raise ModelInputError(f"{self.MODEL_NAME}: the state's x is not a list of "
                                   f"{len(self.state_names)} finite numbers")
+        guard = SubstepGuard()
+        guard.set_state(state.get("substep_guard"))
         parsed = self._parse_state(state)
         if parsed[2] and self.params is None:
             raise ModelInputError(f"{self.MODEL_NAME}: cannot restore an initialized state into an "
                                   f"instance that was never initialized")
         self._commit(parsed)
         self.x = [float(v) for v in x]
+        self.substep_guard = guard
         self._publish()
 
 
@@ -325,6 +423,7 @@ class ParafoilComponent(Component):
 # ==========================================================================================
 
 def _wind_variables():
+    from .atmosphere import Z_MAX
     from .wind import PROFILE_NAMES, TURBULENCE_LEVELS
     return (
         Var("profile", "parameter", type="String", start="calm", choices=PROFILE_NAMES,
@@ -337,7 +436,7 @@ def _wind_variables():
             description="surface roughness length of the 'log' profile (0.15 ft terminal phases)"),
         Var("table_file", "parameter", type="String", start="",
             description="CSV wind table (height_m, speed_m_s, from_deg) for profile 'table'"),
-        Var("field_elevation", "parameter", start=0.0, unit="m", min=0.0, max=10000.0,
+        Var("field_elevation", "parameter", start=0.0, unit="m", min=0.0, max=FIELD_ELEVATION_MAX,
             description="height of the ground above sea level"),
         Var("dT", "parameter", start=0.0, unit="K", min=-100.0, max=100.0,
             description="temperature offset of a non-standard day"),
@@ -349,7 +448,7 @@ def _wind_variables():
             description="nominal airspeed seen by the turbulence filters"),
         Var("x_n", "input", start=0.0, unit="m", description="position of the vehicle, north"),
         Var("y_e", "input", start=0.0, unit="m", description="position of the vehicle, east"),
-        Var("h", "input", start=1000.0, unit="m", min=0.0, max=30000.0,
+        Var("h", "input", start=1000.0, unit="m", min=0.0, max=Z_MAX - FIELD_ELEVATION_MAX,
             description="height of the vehicle above the ground"),
         Var("wind_n", "output", unit="m/s", description="velocity of the air mass, north"),
         Var("wind_e", "output", unit="m/s", description="velocity of the air mass, east"),
@@ -366,8 +465,8 @@ class WindComponent(Component):
     MODEL_NAME = "WindAtmosphere"
     VARIABLES = _DeclaredOnFirstUse(_wind_variables)   # a tuple of Var, like the others'
 
-    def __init__(self):
-        super().__init__()
+    def __init__(self, values: dict | None = None):
+        super().__init__(values)
         self.field = None
 
     def config(self, values: dict | None = None):
@@ -390,6 +489,7 @@ class WindComponent(Component):
 
     def initialize(self, t0: float = 0.0):
         from .wind import WindField
+        self.check_inputs(t0)
         self.field = WindField(self.config())
         self.field.reset(t0=t0)
         self._publish(*self.field.current_wind(self.values["x_n"], self.values["y_e"], self.values["h"]))
@@ -403,8 +503,7 @@ class WindComponent(Component):
 
     def do_step(self, t: float, h: float):
         val = self.values
-        for name in ("x_n", "y_e", "h"):
-            self.check_range(name, val[name], t)
+        self._check_inputs(val, t)
         w = self.field.step(t, h, val["x_n"], val["y_e"], val["h"])
         self.time = t + h
         self._publish(*w)
@@ -432,11 +531,13 @@ class WindComponent(Component):
 # ==========================================================================================
 
 def _controller_variables():
-    from .dynamics import DELTA_A_MAX, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS
+    from .dynamics import DELTA_A_MAX, INPUT_RANGES, STATE_DESCRIPTIONS, STATE_NAMES, STATE_UNITS
     v = [
-        Var("omega_r", "parameter", start=5.0, unit="rad/s", min=1e-3, max=1e3,
-            description="inner (yaw-rate) loop bandwidth"),
-        Var("omega_psi", "parameter", start=2.0, unit="rad/s", min=1e-3, max=1e3,
+        # omega_psi < omega_r (models.controller.NDIConfig): each end of either range has
+        # values of the other that fit it
+        Var("omega_r", "parameter", start=5.0, unit="rad/s", min=2e-3, max=1e3,
+            description="inner (yaw-rate) loop bandwidth, above omega_psi"),
+        Var("omega_psi", "parameter", start=2.0, unit="rad/s", min=1e-3, max=500.0,
             description="outer (heading) loop bandwidth, below omega_r"),
         Var("omega_d", "parameter", start=40.0, unit="rad/s", min=0.0, max=1e3,
             description="bandwidth of the yaw-acceleration disturbance observer that makes the inner "
@@ -474,17 +575,21 @@ def _controller_variables():
             description="canopy yaw-rate command (mode 1)"),
         Var("psi_cmd", "input", start=0.0, unit="rad", display_unit="deg", min=-100.0, max=100.0,
             description="canopy heading command (mode 2)"),
-        Var("delta_s", "input", start=0.0, unit="1", min=0.0, max=1.0,
-            description="symmetric brake the plant flies with"),
+        Var("delta_s", "input", start=0.0, unit="1", min=INPUT_RANGES["delta_s"][0],
+            max=INPUT_RANGES["delta_s"][1], description="symmetric brake the plant flies with"),
     ]
     for name, unit, desc in zip(STATE_NAMES, STATE_UNITS, STATE_DESCRIPTIONS):
         v.append(Var(name, "input", start=1000.0 if name == "h" else 0.0, unit=unit,
                      display_unit=_angle(unit), description="measured " + desc))
     v += [
-        Var("wind_n", "input", start=0.0, unit="m/s", min=-100.0, max=100.0, description="wind estimate, north"),
-        Var("wind_e", "input", start=0.0, unit="m/s", min=-100.0, max=100.0, description="wind estimate, east"),
-        Var("wind_d", "input", start=0.0, unit="m/s", min=-100.0, max=100.0, description="wind estimate, down"),
-        Var("rho", "input", start=1.225, unit="kg/m3", min=0.05, max=2.0, description="air density estimate"),
+        Var("wind_n", "input", start=0.0, unit="m/s", min=INPUT_RANGES["wind_n"][0],
+            max=INPUT_RANGES["wind_n"][1], description="wind estimate, north"),
+        Var("wind_e", "input", start=0.0, unit="m/s", min=INPUT_RANGES["wind_e"][0],
+            max=INPUT_RANGES["wind_e"][1], description="wind estimate, east"),
+        Var("wind_d", "input", start=0.0, unit="m/s", min=INPUT_RANGES["wind_d"][0],
+            max=INPUT_RANGES["wind_d"][1], description="wind estimate, down"),
+        Var("rho", "input", start=1.225, unit="kg/m3", min=INPUT_RANGES["rho"][0],
+            max=INPUT_RANGES["rho"][1], description="air density estimate"),
         Var("delta_a", "output", unit="1", min=-DELTA_A_MAX, max=DELTA_A_MAX,
             description="asymmetric brake command, positive = right brake"),
         Var("r_cmd_used", "output", unit="rad/s", display_unit="deg/s",
@@ -516,17 +621,19 @@ class ControllerComponent(Component):
     MODEL_NAME = "NDIController"
     VARIABLES = _controller_variables()
 
-    def __init__(self):
-        super().__init__()
+    def __init__(self, values: dict | None = None):
+        super().__init__(values)
         from .dynamics import STATE_NAMES
         self.state_names = STATE_NAMES
+        self._state_getter = itemgetter(*STATE_NAMES)
         self.ctrl = None
 
     def initialize(self, t0: float = 0.0):
         from .controller import NDIConfig, NDIController
         from .guidance import LandingConfig, LandingGuidance
         val = self.values
-        vehicle = _vehicle(val["onboard_vehicle_file"], val["onboard_mu"]).scaled(
+        self.check_inputs(t0)
+        vehicle = _vehicle(self.file_parameter("onboard_vehicle_file"), val["onboard_mu"]).scaled(
             Cn_da=val["onboard_Cn_da_scale"], Cl_da=val["onboard_Cl_da_scale"])
         config = NDIConfig(omega_r=val["omega_r"], omega_psi=val["omega_psi"],
                            delta_a_max=val["delta_a_max"], singular_threshold=val["singular_threshold"],
@@ -540,21 +647,17 @@ class ControllerComponent(Component):
         else:
             landing = LandingConfig(**settings)
         self.ctrl = NDIController(config, vehicle, guidance=LandingGuidance(landing))
-        mode = val["mode"]
-        if not 0 <= mode <= 3:
-            raise ModelInputError(f"{self.MODEL_NAME}: mode = {mode}; expected 0 open loop, 1 yaw rate, "
-                                  f"2 heading, 3 guidance")
         # before the first step only the open-loop command is known
-        da = val["delta_a_open"] if mode == 0 else 0.0
-        self.check_range("delta_a_open", val["delta_a_open"], t0)
+        da = val["delta_a_open"] if val["mode"] == 0 else 0.0
         val["delta_a"] = max(-config.delta_a_max, min(config.delta_a_max, da))
         val["distance_to_target"] = math.hypot(val["x_n"] - val["target_n"], val["y_e"] - val["target_e"])
         super().initialize(t0)
 
     def do_step(self, t: float, h: float):
         val = self.values
+        self._check_inputs(val, t)
         mode = val["mode"]
-        x = [val[n] for n in self.state_names]
+        x = list(self._state_getter(val))
         out = self.ctrl.command(x, val["delta_s"], (val["wind_n"], val["wind_e"], val["wind_d"]), val["rho"],
                                 mode=mode, delta_a=val["delta_a_open"], r_cmd=val["r_cmd"],
                                 psi_cmd=val["psi_cmd"], dt=h)

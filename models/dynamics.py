@@ -41,9 +41,9 @@ second time with ``cmath`` for complex-step derivatives (exact Jacobians for tri
 linearisation and the NDI).
 
 Nothing here needs numpy at import or on the FMUs' path (`rhs_tuple`, `solve_system_tuple`,
-`yaw_acceleration_affine`, `check_state`, `model_params`); the helpers that return arrays
-for the analyses (`rhs`, `solve_system`, `system_matrices`, `rhs_jacobian`) import it when
-called.
+`yaw_acceleration_affine`, `jacobian_columns`, `check_inputs`, `check_state`, `model_params`);
+the helpers that return arrays for the analyses (`rhs`, `solve_system`, `system_matrices`,
+`rhs_jacobian`) import it when called.
 """
 
 from __future__ import annotations
@@ -88,7 +88,18 @@ IDX = {name: i for i, name in enumerate(STATE_NAMES)}
 N_STATES = len(STATE_NAMES)
 
 DELTA_A_MAX = 0.24      # seed: delta_a = d/c in [-0.24, 0.24]
-RHO_RANGE = (0.05, 2.0)  # kg/m3: far beyond any parafoil flight, still catches unit slips
+# kg/m3. Above: the densest air of the atmosphere model (sea level on a day 100 K below
+# standard, 1.88 kg/m3). Below: where the incompressible aerodynamics end; at 0.05 kg/m3 the
+# vehicle glides at five times its sea-level airspeed, near Mach 0.2.
+RHO_RANGE = (0.05, 2.0)
+WIND_MAX = 100.0        # m/s, each wind component: beyond any wind a parafoil flies in
+# the range of each input (both ends allowed): the one rule `check_inputs` and the plant's
+# declared FMU ranges (models.components) apply
+INPUT_RANGES = {"delta_a": (-DELTA_A_MAX, DELTA_A_MAX), "delta_s": (0.0, 1.0),
+                "wind_n": (-WIND_MAX, WIND_MAX), "wind_e": (-WIND_MAX, WIND_MAX),
+                "wind_d": (-WIND_MAX, WIND_MAX), "rho": RHO_RANGE}
+_INPUT_MEANING = {"delta_a": "asymmetric brake d/c", "delta_s": "symmetric brake, 1 = full",
+                  "rho": "air density"}
 
 # Order of the unknowns of eq. 4.
 Z_OMEGA_B = slice(0, 3)
@@ -266,46 +277,49 @@ def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     return YawAffine(*_evaluate(x, u, params.packed, _eq4.YAW_AFFINE))
 
 
+def jacobian_columns(t, x, u, params: ModelParams, wrt: str = "x", columns=None, h: float = 1e-30) -> list:
+    """The columns j in `columns` (default: all) of d f / d x (wrt="x") or d f / d u (wrt="u"),
+    exact by complex step, as lists of 18 floats (no numpy: the plant FMU's step-size limit
+    uses it)."""
+    if wrt not in ("x", "u"):
+        raise ModelInputError(f"wrt = {wrt!r}; expected 'x' or 'u'")
+    xc0 = [complex(v) for v in x]
+    uc0 = [complex(v) for v in u]
+    base = xc0 if wrt == "x" else uc0
+    out = []
+    for j in (range(len(base)) if columns is None else columns):
+        xc, uc = (list(xc0), uc0) if wrt == "x" else (xc0, list(uc0))
+        (xc if wrt == "x" else uc)[j] += 1j * h
+        out.append([v.imag / h for v in _rhs_complex(t, xc, uc, params)])
+    return out
+
+
 def rhs_jacobian(t, x, u, params: ModelParams, wrt: str = "x", h: float = 1e-30) -> "np.ndarray":
     """Exact Jacobian d f / d x (18x18) or d f / d u (18x6) by complex step (a numpy array)."""
     import numpy as np
-    x = np.asarray(x, dtype=float)
-    u = np.asarray(u, dtype=float)
-    base = x if wrt == "x" else u
-    n = len(base)
-    J = np.empty((N_STATES, n))
-    for j in range(n):
-        xc = x.astype(complex)
-        uc = u.astype(complex)
-        if wrt == "x":
-            xc[j] += 1j * h
-        else:
-            uc[j] += 1j * h
-        J[:, j] = np.imag(np.array(_rhs_complex(t, xc.tolist(), uc.tolist(), params))) / h
-    return J
+    return np.array(jacobian_columns(t, [float(v) for v in x], [float(v) for v in u], params,
+                                     wrt, h=h)).T
 
 
 def check_inputs(u, where: str = "input") -> tuple:
-    """Validate u = (delta_a, delta_s, wind_n, wind_e, wind_d, rho); returns floats or raises."""
+    """Validate u = (delta_a, delta_s, wind_n, wind_e, wind_d, rho): finite and within
+    `INPUT_RANGES`; returns floats or raises ModelInputError naming the input."""
     if len(u) != len(INPUT_NAMES):
         raise ModelInputError(f"{where}: expected {len(INPUT_NAMES)} inputs {INPUT_NAMES}, got {len(u)}")
     out = []
-    for name, value in zip(INPUT_NAMES, u):
+    for name, unit, value in zip(INPUT_NAMES, INPUT_UNITS, u):
         try:
             v = float(value)
         except (TypeError, ValueError):
             raise ModelInputError(f"{where}: {name} = {value!r} is not a number") from None
         if not math.isfinite(v):
             raise ModelInputError(f"{where}: {name} = {v} is not finite")
+        lo, hi = INPUT_RANGES[name]
+        if not lo <= v <= hi:
+            u_ = "" if unit == "1" else f" {unit}"
+            meaning = f" ({_INPUT_MEANING[name]})" if name in _INPUT_MEANING else ""
+            raise ModelInputError(f"{where}: {name} = {v}{u_} is outside [{lo}, {hi}]{u_}{meaning}")
         out.append(v)
-    da, ds, _, _, _, rho = out
-    if abs(da) > DELTA_A_MAX + 1e-12:
-        raise ModelInputError(f"{where}: delta_a = {da} is outside [-{DELTA_A_MAX}, {DELTA_A_MAX}] "
-                              f"(asymmetric brake d/c)")
-    if not (0.0 <= ds <= 1.0):
-        raise ModelInputError(f"{where}: delta_s = {ds} is outside [0, 1] (symmetric brake, 1 = full)")
-    if not (RHO_RANGE[0] <= rho <= RHO_RANGE[1]):
-        raise ModelInputError(f"{where}: rho = {rho} kg/m3 is outside [{RHO_RANGE[0]}, {RHO_RANGE[1]}] kg/m3")
     return tuple(out)
 
 

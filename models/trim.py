@@ -335,7 +335,7 @@ def continue_in_delta_a(delta_a: float, delta_s: float, params: ModelParams, sta
     z = list(start.z_tuple)
     prev = None
     for k in range(1, n + 1):
-        da = start.delta_a + (delta_a - start.delta_a) * k / n
+        da = delta_a if k == n else start.delta_a + (delta_a - start.delta_a) * k / n   # lands on it
         u = check_inputs((da, delta_s, 0.0, 0.0, 0.0, rho), "trim")
         guess = z if prev is None else [2 * a - b for a, b in zip(z, prev)]   # secant predictor
         z_new, r = _solve(u, params, guess)

@@ -16,11 +16,14 @@ from typing import Any, Mapping
 
 from .apparent_mass import ApparentMass, lissaman_brown_per_rho
 from .errors import VehicleFileError
+from .files import MIB, read_small_text
 from .numerics import eigvalsh
 
 
 DATA_DIR = Path(__file__).parent / "data"
 DEFAULT_VEHICLE_FILE = DATA_DIR / "toglia135.toml"
+# a vehicle file is a few kB: a file a thousand times larger is not one
+MAX_VEHICLE_FILE_BYTES = 1 * MIB
 
 _DEG = math.pi / 180.0
 
@@ -297,15 +300,16 @@ def vehicle_from_dict(doc: Mapping[str, Any]) -> Vehicle:
 
 
 def read_vehicle_document(path: str | Path) -> dict:
-    """The parsed vehicle file: TOML (.toml) or the same structure as JSON (.json)."""
+    """The parsed vehicle file: TOML (.toml) or the same structure as JSON (.json).
+
+    Only a regular file of at most `MAX_VEHICLE_FILE_BYTES` is read (`files.read_small_file`).
+    """
     p = Path(path)
+    text = read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError)
     if p.suffix.lower() == ".json":
         import json
         try:
-            with open(p, "rb") as fh:
-                doc = json.load(fh)
-        except FileNotFoundError:
-            raise VehicleFileError(f"vehicle file {str(p)!r} does not exist") from None
+            doc = json.loads(text)
         except ValueError as exc:
             raise VehicleFileError(f"vehicle file {str(p)!r} is not valid JSON: {exc}") from None
         if not isinstance(doc, dict):
@@ -316,10 +320,7 @@ def read_vehicle_document(path: str | Path) -> dict:
     except ImportError:  # pragma: no cover
         import tomli as toml
     try:
-        with open(p, "rb") as fh:
-            return toml.load(fh)
-    except FileNotFoundError:
-        raise VehicleFileError(f"vehicle file {str(p)!r} does not exist") from None
+        return toml.loads(text)
     except toml.TOMLDecodeError as exc:
         raise VehicleFileError(f"vehicle file {str(p)!r} is not valid TOML: {exc}") from None
 

@@ -61,6 +61,7 @@ from typing import NamedTuple
 
 from .atmosphere import air_at_height
 from .errors import ModelInputError, require_finite
+from .files import MIB, read_small_text
 from .turbulence import FT, SEVERITY_W20, DrydenTurbulence, validate_seed
 
 Z0_TERMINAL = 0.15 * FT  # m, MIL-F-8785C surface roughness for terminal flight phases
@@ -71,6 +72,8 @@ H_LOG_MIN = 3.0 * FT  # m, lower end of the MIL-F-8785C log form
 PROFILE_NAMES = ("calm", "constant", "log", "A", "B", "C", "D", "table")
 TURBULENCE_LEVELS = ("none", "light", "moderate", "severe")
 NASA_PROFILE_FILE = Path(__file__).parent / "data" / "wind_profiles_nasa.csv"
+# a wind table has a row per height: a sounding at every metre to 30 km is under 1 MiB
+MAX_TABLE_FILE_BYTES = 4 * MIB
 TABLE_COLUMNS = ("height_m", "speed_m_s", "from_deg")
 
 WIND_SPEED_MAX = 100.0  # m/s, sanity limit on configured speeds
@@ -154,12 +157,7 @@ def _read_csv_table(path, columns, what):
     """Read a numeric CSV with a header naming exactly `columns` (any order); '#' lines
     and blank lines are skipped. Returns [(line number, {column: float})]."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise ModelInputError(f"{what} '{path}' cannot be read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise ModelInputError(f"{what} '{path}' is not UTF-8 text") from None
+    text = read_small_text(path, what, MAX_TABLE_FILE_BYTES, encoding="utf-8-sig")
     header = None
     rows = []
     for lineno, line in enumerate(text.splitlines(), start=1):

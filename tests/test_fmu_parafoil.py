@@ -270,10 +270,10 @@ def test_a_state_the_component_refuses_is_rejected_and_nothing_changes(resources
     state = Parafoil9DOF._fmu_state_from_bytes(data)
     assert isinstance(state, dict)                       # well-formed: deep checks happen on restore
     s.do_step(0.01, 0.01)
-    before = list(s._values), list(s.comp.x)
+    before = dict(s._store), list(s.comp.x)
     s._set_fmu_state(state)
     assert any("rejected state" in m.msg and "finite" in m.msg for m in s.log_queue)
-    assert (list(s._values), list(s.comp.x)) == before
+    assert (dict(s._store), list(s.comp.x)) == before
     assert s.do_step(0.02, 0.01) is False                # latched until a valid state is set
     s._set_fmu_state(Parafoil9DOF._fmu_state_from_bytes(good))
     assert s.do_step(0.01, 0.01) is True
@@ -613,12 +613,12 @@ def test_fixed_parameter_is_refused_while_stepping(fmu):
         run(host, 2)
         with pytest.raises(FMICallException) as exc:                 # the call reports the refusal
             host.set(mu=0.2)
-        assert exc.value.status == FMI_DISCARD
+        assert exc.value.status == FMI_ERROR                           # not allowed now (FMI 2.0)
         assert any("parameter mu is fixed" in m for m in host.errors())
         host.fmu.doStep(0.02, 0.01)                                  # and the FMU steps on
         with pytest.raises(FMICallException) as exc:
             host.fmu.setInteger(host.vr("n_substeps"), [5])           # fixed as well (component)
-        assert exc.value.status == FMI_DISCARD
+        assert exc.value.status == FMI_ERROR
         assert "parameter n_substeps is fixed" in host.errors()[-1]
         host.fmu.doStep(0.03, 0.01)
         assert host.fmu.getInteger(host.vr("n_substeps")) == [1]

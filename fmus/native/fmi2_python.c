@@ -142,6 +142,7 @@ typedef struct {
     void (*Py_IncRef)(PyObject *);
     void (*Py_DecRef)(PyObject *);
     PyObject *None;
+    PyObject *True, *False;
 } PyApi;
 
 static PyApi py;
@@ -421,8 +422,10 @@ static int resolve(void *handle, char *why, size_t wsize) {
     if (fin == NULL) fin = dlsym(handle, "_Py_IsFinalizing");
     memcpy(&py.Py_IsFinalizing, &fin, sizeof fin);
     py.None = dlsym(handle, "_Py_NoneStruct");
-    if (py.None == NULL) {
-        snprintf(why, wsize, "the Python library lacks _Py_NoneStruct");
+    py.True = dlsym(handle, "_Py_TrueStruct");
+    py.False = dlsym(handle, "_Py_FalseStruct");
+    if (py.None == NULL || py.True == NULL || py.False == NULL) {
+        snprintf(why, wsize, "the Python library lacks _Py_NoneStruct, _Py_TrueStruct or _Py_FalseStruct");
         return 0;
     }
     return 1;
@@ -1724,12 +1727,12 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPo
     PyObject *h = py.PyFloat_FromDouble(communicationStepSize);
     PyObject *r = (t && h) ? call2(c->instance, s_do_step, t, h) : NULL;
     fmi2Status s;
+    /* pythonfmu's protocol: True (OK) or False (Discard); this binary's extension: an int
+     * status (a call out of order or with bad arguments comes back as fmi2Error) */
     if (r == NULL) s = py_error(c, "fmi2DoStep");
-    else {
-        int ok = py.PyObject_IsTrue(r);
-        if (ok < 0) s = py_error(c, "fmi2DoStep (its result)");
-        else s = ok ? fmi2OK : fmi2Discard;
-    }
+    else if (r == py.True) s = fmi2OK;
+    else if (r == py.False) s = fmi2Discard;
+    else s = result_status(r);
     if (s == fmi2OK) c->last_successful_time = currentCommunicationPoint + communicationStepSize;
     XDECREF(t);
     XDECREF(h);

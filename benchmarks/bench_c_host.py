@@ -13,6 +13,7 @@ whether the results are equal.
 """
 
 import argparse
+import dataclasses
 import os
 import statistics
 import sys
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from parafoil_cosim.orchestration.master import run
-from parafoil_cosim.orchestration.runner import ensure_fmus
+from parafoil_cosim.orchestration.files import ensure_fmus
 from parafoil_cosim.orchestration.scenarios import load_scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -30,8 +31,8 @@ import c_host  # noqa: E402
 
 
 def master_flight(sc, fmus):
-    res = run(sc.system, fmus=fmus, parameters=sc.parameters, schedules=sc.schedules,
-              initial_links=sc.initial_links, t_stop=sc.stop_time, h=sc.step, progress=False)
+    spec = dataclasses.replace(sc, stop_below=None).with_overrides(fmus=str(next(iter(fmus.values())).parent))
+    res = run(spec, progress=False)
     return res.wall_time_s, res
 
 

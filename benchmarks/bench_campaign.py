@@ -6,7 +6,7 @@ FMU loading in each worker, every run, the SQLite writes (plots off), timed by t
 clock. By default the first 12 runs of the built-in landing-accuracy campaign (about 100 s
 flights of the three FMUs each), so pool start-up is amortised over several runs per worker.
 
-Issue 7 target: at least 85 % efficiency with 2 workers on this 2-core machine.
+Target: at least 85 % efficiency with 2 workers on this 2-core machine.
 
     python benchmarks/bench_campaign.py [--campaign NAME_OR_FILE] [--runs N] [--repeat N] [--backend fmu|direct]
 """

@@ -1,7 +1,7 @@
 """Benchmark of the closed loop: the 150 s heading-tracking flight at h = 0.01 s through the
 three FMUs (fmpy master) and through the direct backend, measured in the same run.
 
-Issue 5 targets: at least 100x real time through the FMUs on one core, and FMU overhead
+Targets: at least 100x real time through the FMUs on one core, and FMU overhead
 (FMU wall time / direct wall time) at most 1.5x.
 
     python benchmarks/bench_cosim.py [--repeat N] [--fmus DIR]
@@ -10,15 +10,14 @@ Issue 5 targets: at least 100x real time through the FMUs on one core, and FMU o
 import argparse
 import statistics
 
-from parafoil_cosim.orchestration.master import StopWhen, run
-from parafoil_cosim.orchestration.runner import ensure_fmus
+from parafoil_cosim.orchestration.files import ensure_fmus
+from parafoil_cosim.orchestration.master import run
 from parafoil_cosim.orchestration.scenarios import load_scenario
 
 
 def flight(sc, backend, fmus, output_interval=None):
-    res = run(sc.system, backend=backend, fmus=fmus, parameters=sc.parameters, schedules=sc.schedules,
-              t_stop=sc.stop_time, h=sc.step, stop_when=StopWhen(*sc.stop_below), progress=False,
-              output_interval=output_interval)
+    folder = str(next(iter(fmus.values())).parent)
+    res = run(sc.with_overrides(backend=backend, fmus=folder, output_interval=output_interval), progress=False)
     return res.wall_time_s, res.final_time
 
 

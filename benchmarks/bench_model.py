@@ -1,5 +1,5 @@
 """Benchmark of the 9-DOF model alone: one right-hand-side evaluation and a 150 s
-open-loop flight at 100 Hz RK4 (issue 2 target: at least 200x faster than real time).
+open-loop flight at 100 Hz RK4 (target: at least 200x faster than real time).
 
     python benchmarks/bench_model.py [--repeat N]
 """

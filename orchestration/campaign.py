@@ -92,7 +92,7 @@ from __future__ import annotations
 
 import ast
 import concurrent.futures as cf
-import copy
+import dataclasses
 import datetime as _dt
 import hashlib
 import itertools
@@ -105,7 +105,7 @@ import sqlite3
 import sys
 import time
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -113,8 +113,8 @@ import numpy as np
 from ..models.errors import ModelInputError
 from . import metrics as _metrics
 from .files import builtin_names, read_toml, resolve
-from .scenarios import ScenarioError, _check_param, _ref, load_scenario, parse_value
-from .system import System
+from .runspec import RunSpec, RunSpecError, System, check_setting, file_value, parse_value, settable
+from .scenarios import load_scenario
 
 
 CAMPAIGNS_DIR = Path(__file__).parent / "campaigns"
@@ -127,7 +127,7 @@ EXIT_REQUIREMENT_FAILED = 1
 EXIT_INTERRUPTED = 130
 
 
-class CampaignError(ScenarioError):
+class CampaignError(RunSpecError):
     """A campaign file, option or output folder is not valid (names the key and the value)."""
 
 
@@ -178,7 +178,7 @@ class Campaign:
     description: str
     source: str
     base_dir: Path
-    scenario: object                           # scenarios.Scenario, with the campaign's overrides
+    scenario: RunSpec                          # the scenario with the campaign's stop time and step
     runs: int
     seed: int
     backend: str
@@ -236,14 +236,10 @@ class Campaign:
                 ns[name] = value
         for name, value in out.items():     # check and coerce (ints to floats for Real variables)
             if "." in name:
-                inst, var = name.split(".", 1)
                 try:
-                    out[name] = _check_param(self.system, inst, var, value,
-                                             f"campaign {self.name}: run {index}: {name}")
-                except CampaignError:
-                    raise
-                except ModelInputError as exc:
-                    raise CampaignError(str(exc)) from None
+                    out[name] = check_setting(self.system, name, value, f"campaign {self.name}: run {index}")
+                except RunSpecError as exc:
+                    raise CampaignError(exc.problems) from None
         return out
 
     def flat_parameters(self, factors: dict) -> dict[str, object]:
@@ -264,21 +260,20 @@ class Campaign:
 
     def plan(self, fmu_dir: str | None = None, backend: str | None = None,
              traces: str | tuple[int, ...] | None = None) -> "RunPlan":
-        scen = self.scenario
-        overridden = set(self.fixed) | {n for n in self.factor_names if "." in n}
-        return RunPlan(system=scen.system, parameters=copy.deepcopy(scen.parameters), fixed=dict(self.fixed),
-                       schedules={k: v for k, v in scen.schedules.items() if k not in overridden},
-                       initial_links=list(scen.initial_links), stop_time=scen.stop_time, step=scen.step,
-                       stop_below=scen.stop_below, backend=backend or self.backend, fmu_dir=fmu_dir,
+        # every communication step recorded (the metrics need them): the output interval is not used
+        spec = dataclasses.replace(self.scenario, output_interval=None).with_overrides(
+            backend=backend or self.backend, fmus=fmu_dir, origin=f"campaign {self.name}")
+        return RunPlan(spec=spec, fixed=dict(self.fixed), campaign=self.name,
                        builtin_metrics=tuple(self.builtin_metrics), custom_metrics=tuple(self.custom_metrics),
                        search_dir=str(self.base_dir), traces=self.traces if traces is None else traces,
                        trace_every=self.trace_every)
 
     def definition_hash(self, backend: str | None = None) -> str:
         """What a run's result depends on (not the number of runs, requirements or report)."""
-        scen = asdict(self.scenario)
-        scen.pop("source", None)
-        scen.pop("description", None)
+        scen = self.scenario.to_document()
+        for key in ("source", "description", "fmus", "backend"):
+            scen.pop(key, None)
+        scen["system"].pop("source", None)
         d = {"scenario": scen, "seed": self.seed, "backend": backend or self.backend, "fixed": self.fixed,
              "grid": self.grid, "draws": [(n, d.kind, d.args) for n, d in self.draws],
              "derived": [(n, t) for n, t, _ in self.derived], "metrics": self.builtin_metrics,
@@ -479,12 +474,10 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
         raise CampaignError(f"{where}: scenario = {sref!r} must name a built-in scenario or a scenario file")
     sp = base_dir / sref
     scenario = load_scenario(str(sp) if (sp.suffix == ".toml" and sp.exists()) else sref)
-    stop = parse_value(doc["stop_time"], f"{where}: stop_time") if "stop_time" in doc else None
-    step = parse_value(doc["step"], f"{where}: step") if "step" in doc else None
     try:
-        scenario = scenario.with_overrides(None, step=step, stop=stop)
-    except ScenarioError as exc:
-        raise CampaignError(f"{where}: {exc}") from None
+        scenario = scenario.with_overrides(step=doc.get("step"), stop=doc.get("stop_time"), origin=where)
+    except RunSpecError as exc:
+        raise CampaignError(exc.problems) from None
     system = scenario.system
     runs = _int(doc, "runs", where, None, 1) if "runs" in doc else None
     seed = _int(doc, "seed", where, 0, 0)
@@ -492,24 +485,10 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
     if backend not in BACKENDS:
         raise CampaignError(f"{where}: backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
 
-    def settable(key, section):
-        inst, var = _ref(system, key, f"{where}: [{section}]")
-        if system.var(inst, var).causality == "input":
-            fed = dict((d, s) for s, d in system.connections)
-            if key in fed:
-                raise CampaignError(f"{where}: [{section}] {key}: the input is fed by {fed[key]} and cannot be "
-                                    f"set; set a parameter instead")
-        return inst, var
-
     def value_for(key, raw, what):
-        v = parse_value(raw, what)
         if "." not in key:
-            return v
-        inst, var = key.split(".", 1)
-        v = _check_param(system, inst, var, v, what)
-        if var.endswith("_file") and isinstance(v, str) and v.strip() and not Path(v).is_absolute():
-            v = str((base_dir / v).resolve())
-        return v
+            return parse_value(raw, what)
+        return check_setting(system, key, file_value(system, key, raw, base_dir), what.removesuffix(f" {key}"))
 
     def section(key):
         t = doc.get(key, {})
@@ -525,7 +504,7 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
         if key in seen:
             raise CampaignError(f"{where}: {key!r} is given in both [{seen[key]}] and [{sec}]")
         if "." in key:
-            settable(key, sec)
+            settable(system, key, f"{where}: [{sec}]")
         elif sec in ("parameters",) or not key.isidentifier() or key in _FUNCS or key in _CONSTS \
                 or key in ("index", "replicate"):
             raise CampaignError(f"{where}: [{sec}] {key!r} is neither instance.variable nor a valid "
@@ -778,21 +757,19 @@ def _reference(ref, where) -> dict | None:
 class RunPlan:
     """Everything a worker needs to fly a run: picklable, independent of the campaign file."""
 
-    system: System
-    parameters: dict
+    spec: RunSpec            # the campaign's scenario: stop time, step, backend, FMU folder
     fixed: dict
-    schedules: dict
-    initial_links: list
-    stop_time: float
-    step: float
-    stop_below: tuple | None
-    backend: str
-    fmu_dir: str | None
+    campaign: str
     builtin_metrics: tuple
     custom_metrics: tuple
     search_dir: str | None
     traces: str | tuple
     trace_every: int
+
+    def spec_for(self, index: int, factors: dict) -> RunSpec:
+        """The run specification of run `index`: the scenario with the fixed values and the run's."""
+        values = {k: v for k, v in itertools.chain(self.fixed.items(), factors.items()) if "." in k}
+        return self.spec.with_overrides(values=values, origin=f"campaign {self.campaign}: run {index}")
 
     def wants_trace(self, index: int, failed: bool) -> bool:
         if isinstance(self.traces, tuple):
@@ -800,23 +777,12 @@ class RunPlan:
         return self.traces == "all" or (self.traces == "failed" and failed)
 
 
-_WORKER_FMUS: dict[str | None, dict] = {}      # per process: fmu_dir -> {model: path}
 _WORKER_METRICS: dict[str, object] = {}        # per process: dotted name -> function
-
-
-def _worker_fmus(plan: RunPlan) -> dict:
-    fmus = _WORKER_FMUS.get(plan.fmu_dir)
-    if fmus is None:
-        from .runner import ensure_fmus
-        fmus = ensure_fmus(Path(plan.fmu_dir) if plan.fmu_dir else None,
-                           sorted(set(plan.system.components.values())))
-        _WORKER_FMUS[plan.fmu_dir] = fmus
-    return fmus
 
 
 def execute_run(plan: RunPlan, index: int, factors: dict) -> dict:
     """Fly run `index` with its factor values; never raises: failures come back as records."""
-    from .master import CoSimError, StopWhen, run
+    from .master import CoSimError, run
     if _STARTED is not None:
         _STARTED.put(index)
     t0 = time.perf_counter()
@@ -824,22 +790,14 @@ def execute_run(plan: RunPlan, index: int, factors: dict) -> dict:
            "sim_time_s": None, "worker": f"{socket.gethostname()}:{os.getpid()}", "trace": None}
     res = None
     try:
-        params = copy.deepcopy(plan.parameters)
-        for key, value in itertools.chain(plan.fixed.items(), factors.items()):
-            if "." in key:
-                inst, var = key.split(".", 1)
-                params.setdefault(inst, {})[var] = value
-        flat = _flat_parameters(plan.system, plan.parameters, plan.fixed, factors)
+        spec = plan.spec_for(index, factors)
+        flat = _flat_parameters(plan.spec.system, plan.spec.parameters, plan.fixed, factors)
         customs = []
         for ref in plan.custom_metrics:
             if ref not in _WORKER_METRICS:
                 _WORKER_METRICS[ref] = _metrics.resolve(ref, plan.search_dir)
             customs.append((ref, _WORKER_METRICS[ref]))
-        fmus = _worker_fmus(plan) if plan.backend == "fmu" else None
-        stop = StopWhen(*plan.stop_below) if plan.stop_below else None
-        res = run(plan.system, backend=plan.backend, fmus=fmus, parameters=params, schedules=plan.schedules,
-                  initial_links=plan.initial_links, t_stop=plan.stop_time, h=plan.step, stop_when=stop,
-                  progress=False)
+        res = run(spec, progress=False)
         rec["stop_reason"], rec["sim_time_s"] = res.stop_reason, res.final_time
         rec["metrics"] = _metrics.compute(res, flat, list(plan.builtin_metrics), customs)
     except CoSimError as exc:
@@ -978,7 +936,7 @@ def _write_trace(out_dir: Path, rec: dict):
 
 
 def _open_store(campaign: Campaign, out_dir: Path, backend: str, resume: bool) -> Store:
-    from .runner import _source_hash
+    from .files import source_hash
     out_dir.mkdir(parents=True, exist_ok=True)
     store = Store(out_dir / DB_NAME)
     meta, done = store.meta(), store.done()
@@ -994,7 +952,7 @@ def _open_store(campaign: Campaign, out_dir: Path, backend: str, resume: bool) -
         store.close()
         raise CampaignError(f"{out_dir / DB_NAME} already holds {len(done)} run(s) of this campaign: "
                             f"use --resume to run the missing ones, or another --out folder")
-    src = _source_hash()
+    src = source_hash()[:12]
     if done and meta.get("model_source_hash") not in (None, src):
         print(f"campaign {campaign.name}: warning: the models changed since the recorded runs "
               f"({meta['model_source_hash']} -> {src}); resumed runs use the new models", file=sys.stderr)

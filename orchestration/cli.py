@@ -66,39 +66,69 @@ def _cmd_trim(args) -> int:
 
 # ----- run -------------------------------------------------------------------------------
 
+def _is_record(ref) -> bool:
+    """Whether `ref` names a summary.json of a run (a JSON file with a "run" record)."""
+    from .files import is_file
+    if not isinstance(ref, str) or not ref.lower().endswith(".json") or not is_file(ref):
+        return False
+    try:
+        doc = json.loads(Path(ref).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(doc, dict) and "run" in doc
+
+
 def _cmd_run(args) -> int:
     from .master import CoSimError
-    from .runner import run_scenario
+    from .runner import replay, run_scenario
+    from .runspec import RunSpecError
     from .scenarios import load_scenario
 
-    scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop,
-                                                           output_interval=args.output_interval)
-    if args.coupling is not None:
-        scenario.system.coupling = args.coupling
+    progress = None if not args.no_progress else False
+    if _is_record(args.scenario):
+        given = [opt for opt, v in (("--set", args.set), ("--step", args.step), ("--stop", args.stop),
+                                    ("--output-interval", args.output_interval), ("--coupling", args.coupling),
+                                    ("--backend", args.backend)) if v]
+        if given:
+            raise RunSpecError(f"{args.scenario} is a recorded run, replayed as recorded: {', '.join(given)} "
+                               f"cannot be given with it (write a scenario file to change it)")
+        run = lambda: replay(args.scenario, Path(args.out), fmus=args.fmus, allow_changes=args.allow_changes,  # noqa: E731
+                             progress=progress)
+    else:
+        if args.allow_changes:
+            raise RunSpecError("--allow-changes applies to the replay of a recorded run (a summary.json) only")
+        spec = load_scenario(args.scenario).with_overrides(
+            args.set, step=args.step, stop=args.stop, output_interval=args.output_interval,
+            coupling=args.coupling, backend=args.backend, fmus=args.fmus)
+        run = lambda: run_scenario(spec, Path(args.out), progress=progress)  # noqa: E731
     try:
-        summary = run_scenario(scenario, Path(args.out), backend=args.backend, fmu_dir=args.fmus,
-                               progress=None if not args.no_progress else False)
+        summary = run()
     except CoSimError as exc:
-        print(f"parafoil-cosim run: error: {exc}", file=sys.stderr)
-        print(f"parafoil-cosim run: the result up to the failure is in {args.out}", file=sys.stderr)
+        print(f"parafoil-cosim run: error: {_one_line(exc)} (the result up to the failure is in {args.out})",
+              file=sys.stderr)
         return 1
     runs = summary.get("variants", [summary])
     for s in runs:
         name = s["scenario"] + (f" [{s['variant']}]" if s.get("variant") else "")
+        coupling = s["run"]["system"]["coupling"]
+        rtf = s["real_time_factor"]
         line = (f"{name}: {s['stop_reason']} at t = {s['final_time']:.2f} s, flight computed in "
-                f"{s['wall_time_s']:.2f} s ({s['real_time_factor']:.0f}x real time, {args.backend} backend, "
-                f"{scenario.system.coupling} coupling)")
+                f"{s['wall_time_s']:.2f} s ({'-' if rtf is None else f'{rtf:.0f}'}x real time, {s['backend']} "
+                f"backend, {coupling} coupling)")
         print(line)
         td = s.get("touchdown")
         if td:
-            print(f"  touchdown at ({td['x_n']:.1f}, {td['y_e']:.1f}) m, heading {td['psi_p_deg']:.1f} deg, "
-                  f"miss distance {td['miss_distance']:.1f} m")
+            miss = "" if td.get("miss_distance") is None else f", miss distance {td['miss_distance']:.1f} m"
+            print(f"  touchdown at ({td['x_n']:.1f}, {td['y_e']:.1f}) m, heading {td['psi_p_deg']:.1f} deg{miss}")
         f = s.get("final")
         if f:
             print(f"  final: h = {f['h']:.1f} m, heading {f['psi_p_deg']:.1f} deg, yaw rate "
                   f"{f['r_p_deg_s_last_5s']:.2f} deg/s (last 5 s), alpha_p {f['alpha_p_deg']:.1f} deg, "
                   f"gamma {f['gamma_deg']:.1f} deg")
-    print(f"results: {Path(args.out) / 'result.csv' if not scenario.variants else args.out}, "
+    if "replay_of" in summary:
+        exact = all(s.get("replay_exact", True) for s in runs)
+        print(f"replay of {summary['replay_of']}: {'exact' if exact else 'NOT exact (changes allowed)'}")
+    print(f"results: {Path(args.out) / 'result.csv' if 'variants' not in summary else args.out}, "
           f"{Path(args.out) / 'summary.json'}, {Path(args.out) / 'flight.png'}")
     return 0
 
@@ -111,39 +141,40 @@ def _cmd_scenarios(args) -> int:
 
 
 def _cmd_export_ssp(args) -> int:
-    from .runner import ensure_fmus
+    from .files import ensure_fmus, writable_file
+    from .runspec import RunSpecError
     from .scenarios import load_scenario
     from .system import export_ssp, ssp_component_names, ssp_name, ssp_strings_left_out
 
-    scenario = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop)
-    system = scenario.system
-    # the names first: a system that cannot be exported fails before any FMU is built
+    spec = load_scenario(args.scenario).with_overrides(args.set, step=args.step, stop=args.stop)
+    system = spec.system
+    # the names and the output file first: a system that cannot be exported fails before any
+    # FMU is built
     renamed = {system.name: ssp_name(system.name, "system name")}
     renamed.update(ssp_component_names(system))
     renamed = {a: b for a, b in renamed.items() if a != b}
+    out = writable_file(args.out, "--out", RunSpecError)
     fmus = ensure_fmus(args.fmus, sorted(set(system.components.values())))
-    out = export_ssp(system, fmus, Path(args.out), scenario.parameters, step=scenario.step,
-                     stop_time=scenario.stop_time, scenario=scenario.name, schedules=scenario.schedules,
-                     stop_below=scenario.stop_below)
-    print(f"{out}: system {system.name!r} with the parameters of scenario {scenario.name!r}, step "
-          f"{scenario.step:g} s, stop time {scenario.stop_time:g} s")
+    out = export_ssp(spec, fmus, out)
+    print(f"{out}: system {system.name!r} with the parameters of scenario {spec.name!r}, step "
+          f"{spec.step:g} s, stop time {spec.stop_time:g} s")
     note = "parafoil-cosim export-ssp: note:"
     if renamed:
         print(f"{note} SSP names are identifiers: " + ", ".join(f"{a!r} -> {b!r}" for a, b in renamed.items()),
               file=sys.stderr)
-    for s in ssp_strings_left_out(system, fmus, scenario.parameters):
+    for s in ssp_strings_left_out(system, fmus, spec.parameters):
         if s.lost:
             print(f"parafoil-cosim export-ssp: warning: {s.instance}.{s.name} = {s.value!r} is not in the "
                   f"SSP (OMSimulator takes no String values): other tools run the FMU's start value "
                   f"{s.start!r}", file=sys.stderr)
-    for ref in scenario.schedules:
+    for ref in spec.schedules:
         print(f"{note} the schedule of {ref} is not in the SSP (SSP 1.0 has no input schedules): "
               f"other tools hold the input at its start value", file=sys.stderr)
-    if scenario.variants:
-        print(f"{note} scenario {scenario.name!r} has variants: the SSP binds its base parameters",
+    if spec.variants:
+        print(f"{note} scenario {spec.name!r} has variants: the SSP binds its base parameters",
               file=sys.stderr)
-    if scenario.stop_below:
-        print(f"{note} the stop condition {scenario.stop_below[0]} < {scenario.stop_below[1]:g} is not in the "
+    if spec.stop_below:
+        print(f"{note} the stop condition {spec.stop_below[0]} < {spec.stop_below[1]:g} is not in the "
               f"SSP: other tools run to the stop time", file=sys.stderr)
     if system.coupling != "jacobi":
         print(f"{note} OMSimulator and libcosim step every unit from the previous outputs (Jacobi); "
@@ -151,10 +182,21 @@ def _cmd_export_ssp(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from .system import COUPLINGS
+def _one_line(exc) -> str:
+    return " ".join(str(exc).split())
 
-    p = argparse.ArgumentParser(
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (`prog: error: message`, exit status 2), no usage dump."""
+
+    def error(self, message):
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .runspec import BACKENDS, COUPLINGS
+
+    p = _Parser(
         prog="parafoil-cosim",
         description="Guided parafoil-payload co-simulation: 9-DOF dynamics, wind/atmosphere, "
                     "NDI control, FMUs, analyses and campaigns.")
@@ -177,33 +219,40 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     t.set_defaults(func=_cmd_trim)
 
-    r = sub.add_parser("run", help="run a co-simulation scenario (default: heading-tracking)",
+    # the run options are passed on as given: the run specification's validator checks them
+    r = sub.add_parser("run", help="run a co-simulation scenario (default: heading-tracking), or replay a run",
                        description="Run a named scenario or a scenario file through the FMUs (or the "
                                    "direct backend); write DIR/result.csv, DIR/summary.json and "
-                                   "DIR/flight.png. Instances: parafoil, wind, controller.")
+                                   "DIR/flight.png. Instances: parafoil, wind, controller. Given a "
+                                   "DIR/summary.json, replay that run exactly (refused, naming what "
+                                   "differs, when a file it reads, the package version or the model core "
+                                   "changed).")
     r.add_argument("scenario", nargs="?", default=None, metavar="SCENARIO",
-                   help="built-in scenario name (see `parafoil-cosim scenarios`) or a TOML file; "
-                        "default heading-tracking")
+                   help="built-in scenario name (see `parafoil-cosim scenarios`), a TOML file, or the "
+                        "summary.json of a run to replay; default heading-tracking")
     r.add_argument("--out", default="out", metavar="DIR", help="output folder (default ./out)")
-    r.add_argument("--step", type=finite_float, default=None, metavar="H",
-                   help="communication step in s (default: the scenario's, 0.01)")
-    r.add_argument("--stop", type=finite_float, default=None, metavar="T", help="stop time in s")
-    r.add_argument("--output-interval", type=finite_float, default=None, metavar="DT",
+    r.add_argument("--step", default=None, metavar="H",
+                   help="communication step in s, or with a unit (default: the scenario's, 0.01)")
+    r.add_argument("--stop", default=None, metavar="T", help="stop time in s, or with a unit ('10 min')")
+    r.add_argument("--output-interval", default=None, metavar="DT",
                    help="sampling of the result in s, a multiple of the step (default: every step); "
                         "the unconnected outputs are read only then")
     r.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE",
-                   help="set a parameter or start value, e.g. wind.profile=B or "
-                        "controller.psi_cmd='30 deg' (repeatable; SI unless a unit is given)")
-    r.add_argument("--backend", choices=("fmu", "direct"), default="fmu",
+                   help="set a parameter or the start value of an unconnected input, e.g. wind.profile=B "
+                        "or controller.psi_cmd='30 deg' (repeatable; SI unless a unit is given)")
+    r.add_argument("--backend", default=None, metavar="{" + ",".join(BACKENDS) + "}",
                    help="fmu (default): the three FMUs through fmpy; direct: the same models "
                         "wired in Python, the reference for co-simulation error and FMU overhead")
     r.add_argument("--fmus", default=None, metavar="DIR",
                    help="folder with the FMUs (built there if missing); default: a per-version cache")
-    r.add_argument("--coupling", choices=COUPLINGS, default=None,
+    r.add_argument("--coupling", default=None, metavar="{" + ",".join(COUPLINGS) + "}",
                    help="gauss-seidel: each unit sees the outputs of the units before it in the system's "
                         "order at t; jacobi: every unit sees the outputs of t (the controller's command "
                         "arrives one step late), what OMSimulator and libcosim compute "
                         "(default: the system's, gauss-seidel)")
+    r.add_argument("--allow-changes", action="store_true",
+                   help="replay a summary.json even when what it reads changed (each change is reported; "
+                        "the result may then differ from the recorded one)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
@@ -222,9 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--scenario", default=None, help="scenario whose parameters to bind (default "
                                                    "heading-tracking)")
     e.add_argument("--set", action="append", default=[], metavar="INSTANCE.VARIABLE=VALUE")
-    e.add_argument("--step", type=finite_float, default=None, metavar="H",
+    e.add_argument("--step", default=None, metavar="H",
                    help="communication step in s (default: the scenario's, 0.01)")
-    e.add_argument("--stop", type=finite_float, default=None, metavar="T",
+    e.add_argument("--stop", default=None, metavar="T",
                    help="stop time in s (default: the scenario's)")
     e.add_argument("--fmus", default=None, metavar="DIR", help="folder with the FMUs")
     e.set_defaults(func=_cmd_export_ssp)
@@ -243,13 +292,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """The command line; bad input is one line on stderr with exit status 2, never a traceback."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:             # --help, or an option refused (one line already printed)
+        return exc.code if isinstance(exc.code, int) else 0
+    prog = f"parafoil-cosim {args.command}"
+    from ..fmus.build import BuildError
     try:
         return args.func(args)
+    except BuildError as exc:             # the FMUs could not be built here (the machine, not the input)
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+        return 1
     except (ModelInputError, VehicleFileError) as exc:
-        print(f"parafoil-cosim {args.command}: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        print(f"{prog}: error: {_one_line(exc)}", file=sys.stderr)
+    except UnicodeDecodeError as exc:     # a file given that is not text (read by a model's loader)
+        print(f"{prog}: error: a file given is not UTF-8 text (byte {exc.start}: {exc.reason})", file=sys.stderr)
+    except OSError as exc:                # a file or folder given that cannot be read or written
+        where = f" {str(exc.filename)!r}" if exc.filename else ""
+        print(f"{prog}: error: cannot use{where}: {_one_line(exc.strerror or exc)}", file=sys.stderr)
+    return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

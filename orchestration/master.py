@@ -1,26 +1,35 @@
 """The co-simulation master: fixed communication step, Gauss-Seidel or Jacobi coupling.
 
-Two backends step the same system description:
+It runs a `runspec.RunSpec` (and nothing else) in stages, each a method of `CoSimulation`
+(`run` calls them in turn):
 
-* ``fmu`` (the product): each instance is an FMU loaded with fmpy's FMU2Slave; one
-  batched fmi2SetReal of the unit's connected inputs and one batched fmi2GetReal of all
-  its outputs per step, through ctypes arrays built once.
-* ``direct``: the same components (`models.components`) stepped in Python without FMI:
-  the reference for co-simulation error and FMU overhead.
+1. load: the FMUs (built into the per-version cache if missing) and their model descriptions,
+   every file the run reads checked (vehicle files and wind tables by the models' own
+   loaders) and hashed (SHA-256): the run's provenance;
+2. instantiate: a unit per instance, `fmu` (an FMU through fmpy's FMU2Slave; one batched
+   fmi2SetReal of the unit's connected inputs and one batched fmi2GetReal of its outputs per
+   step, straight through ctypes handles built once) or `direct` (the same components,
+   `models.components`, stepped in Python without FMI: the reference for co-simulation error
+   and FMU overhead); which model core (compiled or plain Python) each unit runs;
+3. initialize: setupExperiment -> enterInitializationMode -> parameters and start values ->
+   exitInitializationMode, unit by unit in the system's order, each seeing the initial
+   outputs of the units before it; the first row recorded;
+4. step: the loop (t = t0 + k h from an integer counter, so time never drifts), recording a
+   row every output interval into a buffer allocated once (`Recorder`);
+5. finish: terminate and free every unit; the `Result`, with the touchdown interpolated in
+   the last step when the stop condition ended the run.
 
-Life cycle (FMI 2.0 co-simulation): instantiate -> setupExperiment -> enterInitializationMode
--> parameters and start values -> exitInitializationMode, unit by unit in the system's
-order, each seeing the initial outputs of the units before it -> the step loop
-(t = k h from an integer counter, so time never drifts) -> terminate -> freeInstance.
 Every FMI status is checked; a failing unit ends the run with a `CoSimError` naming the
-instance, the time and the reason (with the messages the FMU logged), and the rows
+instance, the time and the reason (with the errors and warnings the FMU logged), and the rows
 recorded so far stay available (`CoSimError.partial`).
 """
 
 from __future__ import annotations
 
 import atexit
-import math
+import json
+import os
+import platform
 import shutil
 import sys
 import time as _time
@@ -29,8 +38,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..models.errors import ModelInputError
-from .system import System, component_classes
+from .files import PACKAGE_ROOT, ensure_fmus, is_file, package_version, sha256_file, source_hash
+from .runspec import Problem, RunSpec, RunSpecError, component_classes, schedule_value
+
+# The largest communication step for which the sampled-data study of the default controller and
+# vehicle (orchestration/linear.py, `Analysis.largest_h`; README, Linear analysis) keeps both
+# loops within 10 % of their design, by coupling [s]. A closed-loop run above it is warned of.
+STEP_LIMIT = {"gauss-seidel": 0.038, "jacobi": 0.050}
+_FMI_STATUS = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
 
 
 class CoSimError(RuntimeError):
@@ -56,10 +71,17 @@ class DirectUnit:
         self.inputs: list[str] = []
         self.outputs: list[str] = []
 
+    def instantiate(self):
+        pass
+
+    def core(self) -> str:
+        from ..models import dynamics
+        return "compiled" if dynamics.COMPILED else "plain"
+
     def bind(self, inputs, outputs):
         self.inputs, self.outputs = list(inputs), list(outputs)
 
-    def set_start(self, name, value):
+    def queue_start(self, name, value):
         self.comp.set(name, value)
 
     def initialize(self, t0, t_stop):
@@ -71,7 +93,7 @@ class DirectUnit:
             vals[name] = v
 
     def set_input(self, name, value):
-        self.comp.values[name] = float(value)
+        self.comp.values[name] = value
 
     def do_step(self, t, h):
         self.comp.do_step(t, h)
@@ -96,6 +118,9 @@ class DirectUnit:
     def messages(self):
         return []
 
+    def problems(self):
+        return []
+
     def terminate(self):
         pass
 
@@ -103,41 +128,45 @@ class DirectUnit:
 class FMUUnit:
     """An FMU instance through fmpy's FMU2Slave, with batched value references."""
 
-    _extracted: dict[str, str] = {}   # FMU path -> unzip dir, per process
+    _extracted: dict[tuple, str] = {}   # (FMU path, SHA-256) -> unzip dir, per process
 
-    def __init__(self, instance: str, model: str, fmu_path: Path):
-        import ctypes
-
-        from fmpy import extract, read_model_description
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
-            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2Real, fmi2ValueReference
-        from fmpy.fmi2 import calloc, free  # noqa: F401  (fmpy's allocators)
+    def __init__(self, instance: str, model: str, fmu_path: Path, md, digest: str):
+        from fmpy import extract
 
         self.instance, self.model, self.path = instance, model, str(fmu_path)
-        key = self.path
+        key = (self.path, digest)            # a rebuilt FMU at the same path is extracted anew
         if key not in FMUUnit._extracted:
             FMUUnit._extracted[key] = extract(self.path)
             if len(FMUUnit._extracted) == 1:
                 atexit.register(FMUUnit._cleanup)
         self.unzipdir = FMUUnit._extracted[key]
-        md = read_model_description(self.path)
-        if md.coSimulation is None or md.coSimulation.modelIdentifier != model:
-            raise CoSimError(f"{fmu_path} is not a co-simulation FMU of model {model!r}", instance)
+        self.md = md
         self.vars = {v.name: v for v in md.modelVariables}
-        self._log: list[str] = []
+        self._log: list[tuple[int, str, str]] = []       # (status, category, message)
+        self.fmu = None
+        self.live = False
+
+    def instantiate(self):
+        import ctypes
+
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, \
+            fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2Real, fmi2ValueReference
+        from fmpy.fmi2 import calloc, free  # noqa: F401  (fmpy's allocators)
 
         def logger(component, instanceName, status, category, message):
             text = message.decode("utf-8", "replace") if isinstance(message, bytes) else str(message)
-            self._log.append(f"[{category.decode() if isinstance(category, bytes) else category}] {text}")
+            cat = category.decode("utf-8", "replace") if isinstance(category, bytes) else str(category)
+            self._log.append((int(status), cat, text))
 
         cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._callbacks = cb          # keep the ctypes callbacks alive
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=model, instanceName=instance)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                             modelIdentifier=self.model, instanceName=self.instance)
         self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        self.live = True
         self._ct = (ctypes, fmi2Real, fmi2ValueReference)
         # The stepping calls go straight to the FMU's functions, bypassing fmpy's wrappers
         # (~1 us a call, ~10 calls a step), through a second handle on the library fmpy
@@ -150,10 +179,22 @@ class FMUUnit:
         self._set_real.restype = self._get_real.restype = self._do_step.restype = ctypes.c_int
         self._do_step.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 
+    def core(self) -> str:
+        """Which model core the FMU's own bundled package runs in this process: "compiled",
+        "plain" (Python), "not used" (the FMU does not load the core) or "unknown"."""
+        try:
+            info = json.loads((Path(self.unzipdir) / "resources" / "build_info.json").read_text())
+            package = info["package"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return "unknown"
+        mod = sys.modules.get(f"{package}.dynamics")
+        if mod is None:
+            return "not used"
+        return "compiled" if getattr(mod, "COMPILED", False) else "plain"
+
     def _check(self, fname, status):
         if status > 1:    # fmi2Warning
-            names = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
-            raise CoSimError(f"{fname} returned {names.get(status, status)}", self.instance)
+            raise CoSimError(f"{fname} returned {_FMI_STATUS.get(status, status)}", self.instance)
 
     @staticmethod
     def _cleanup():
@@ -165,7 +206,8 @@ class FMUUnit:
     def _vr(self, name):
         v = self.vars.get(name)
         if v is None:
-            raise CoSimError(f"{self.instance} ({self.model}): FMU has no variable {name!r}", self.instance)
+            raise CoSimError(f"{self.instance} ({self.model}): the FMU {self.path} has no variable {name!r}",
+                             self.instance)
         return v
 
     def bind(self, inputs, outputs):
@@ -189,7 +231,7 @@ class FMUUnit:
             self._check("fmi2GetReal", status)
         return self._fast_buf[:]
 
-    def set_start(self, name, value):
+    def _set(self, name, value):
         v = self._vr(name)
         vr = [v.valueReference]
         if v.type == "Real":
@@ -201,16 +243,16 @@ class FMUUnit:
         else:
             self.fmu.setString(vr, [str(value)])
 
+    def queue_start(self, name, value):
+        self._pending = getattr(self, "_pending", []) + [(name, value)]
+
     def initialize(self, t0, t_stop):
         self.fmu.setupExperiment(startTime=t0, stopTime=t_stop)
         self.fmu.enterInitializationMode()
         for name, value in getattr(self, "_pending", []):
-            self.set_start(name, value)
+            self._set(name, value)
         self._pending = []
         self.fmu.exitInitializationMode()
-
-    def queue_start(self, name, value):
-        self._pending = getattr(self, "_pending", []) + [(name, value)]
 
     def set_inputs(self, values):
         buf = self._in_buf
@@ -220,7 +262,7 @@ class FMUUnit:
             self._check("fmi2SetReal", status)
 
     def set_input(self, name, value):
-        self.fmu.setReal([self._vr(name).valueReference], [float(value)])
+        self._set(name, value)
 
     def do_step(self, t, h):
         status = self._do_step(self._comp, t, h, 1)
@@ -240,9 +282,19 @@ class FMUUnit:
         self.fmu.setFMUState(s)
 
     def messages(self):
-        return list(self._log)
+        """Everything the FMU logged, "[category] message"."""
+        return [f"[{cat}] {text}" for _status, cat, text in self._log]
+
+    def problems(self):
+        """The errors and warnings the FMU logged (not its information messages)."""
+        kinds = ("warning", "discard", "error", "fatal")
+        return [f"[{cat}] {text}" for status, cat, text in self._log
+                if status >= 1 or any(k in cat.lower() for k in kinds)]
 
     def terminate(self):
+        if not self.live:
+            return
+        self.live = False
         try:
             self.fmu.terminate()
         finally:
@@ -260,6 +312,7 @@ class Result:
     wall_time_s: float = 0.0      # the stepping loop only
     touchdown: dict | None = None
     messages: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)   # version, files read with SHA-256, FMU GUIDs, core
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.data[:, self.columns.index(name)]
@@ -274,254 +327,380 @@ class Result:
         np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.10g")
 
 
-@dataclass
-class StopWhen:
-    """Stop when `variable` ('instance.variable') falls below `below` (e.g. touchdown)."""
+class Recorder:
+    """The result's rows, in a buffer allocated once for every output instant of the run (its
+    size is bounded by the run specification's memory rule)."""
 
-    variable: str
-    below: float
+    def __init__(self, columns: list[str], n_rows: int):
+        self.columns = columns
+        self.rows = np.empty((n_rows, len(columns)))
+        self.times = np.empty(n_rows)
+        self.n = 0
 
-
-def _schedule_value(points, t):
-    """Piecewise-constant schedule [(t0, v0), (t1, v1), ...] at time t."""
-    v = points[0][1]
-    for ti, vi in points:
-        if t + 1e-12 >= ti:
-            v = vi
-        else:
-            break
-    return v
+    def result(self, **kw) -> Result:
+        return Result(self.columns, self.times[:self.n].copy(), self.rows[:self.n].copy(), **kw)
 
 
-def run(system: System, *, backend: str = "fmu", fmus: dict[str, Path] | None = None,
-        parameters: dict[str, dict[str, object]] | None = None,
-        schedules: dict[str, list[tuple[float, float]]] | None = None,
-        initial_links: list[tuple[str, str]] | None = None,
-        t_stop: float = 150.0, h: float = 0.01, t0: float = 0.0, stop_when: StopWhen | None = None,
-        progress: bool | None = None, output_interval: float | None = None) -> Result:
-    """Run one co-simulation of `system` and return its recorded result.
+# ----- the step warning -----------------------------------------------------------------------
 
-    parameters: instance -> {variable: value} applied as start values before initialization.
-    schedules: "instance.variable" -> piecewise-constant [(t, value), ...] for unconnected inputs.
-    initial_links: ("a.param", "b.input"): b's input starts at a's parameter value (positions
-    before the source is initialized).
-    output_interval: the result's sampling [s], a multiple of h (default h: every step).
-    Between output instants only the connected outputs (and the stop variable) are read.
-    """
-    if not (isinstance(h, (int, float)) and math.isfinite(h) and h > 0):
-        raise ModelInputError(f"communication step h = {h!r} s must be a positive number")
-    if not (isinstance(t_stop, (int, float)) and math.isfinite(t_stop) and t_stop > t0):
-        raise ModelInputError(f"stop time = {t_stop!r} s must be a finite number after the start {t0}")
-    n_steps = int(round((t_stop - t0) / h))
-    if n_steps < 1:
-        raise ModelInputError(f"stop time {t_stop} s and step {h} s give no communication step")
-    every = 1
-    if output_interval is not None:
-        if not (isinstance(output_interval, (int, float)) and math.isfinite(output_interval)
-                and output_interval >= h * (1 - 1e-9)):
-            raise ModelInputError(f"output interval = {output_interval!r} s must be a number >= the step {h} s")
-        every = int(round(output_interval / h))
-        if abs(every * h - output_interval) > 1e-9 * max(1.0, output_interval):
-            raise ModelInputError(f"output interval = {output_interval} s is not a multiple of the step {h} s")
-    parameters = parameters or {}
-    schedules = schedules or {}
-    if backend not in ("fmu", "direct"):
-        raise ModelInputError(f"backend = {backend!r}; expected 'fmu' or 'direct'")
+_WARNED: set = set()
 
-    # ---- units and bindings ----
-    units = {}
-    for inst in system.order:
-        model = system.components[inst]
-        if backend == "direct":
-            units[inst] = DirectUnit(inst, model)
-        else:
-            if not fmus or model not in fmus:
-                raise ModelInputError(f"no FMU given for model {model!r} (instance {inst!r})")
-            units[inst] = FMUUnit(inst, model, Path(fmus[model]))
-    outputs = {inst: system.variables(inst, "output") for inst in system.order}
-    columns = [f"{inst}.{v}" for inst in system.order for v in outputs[inst]]
-    col_index = {c: i for i, c in enumerate(columns)}
-    fed = {dst: src for src, dst in system.connections}
-    sched_items = []
-    for ref, points in schedules.items():
-        inst, var = ref.split(".", 1)
-        if inst not in units:
-            raise ModelInputError(f"schedule {ref}: unknown instance {inst!r}")
-        if system.var(inst, var).causality != "input":
-            raise ModelInputError(f"schedule {ref}: {var} is not an input of {inst}")
-        if ref in fed:
-            raise ModelInputError(f"schedule {ref}: the input is connected to {fed[ref]}")
-        sched_items.append((inst, var, sorted(points, key=lambda p: p[0])))
-    sched_cols = [f"{inst}.{var}" for inst, var, _ in sched_items]
-    in_names, in_src = {}, {}
-    for inst in system.order:
-        ins = [v for v in system.variables(inst, "input") if f"{inst}.{v}" in fed]
-        in_names[inst] = ins
-        in_src[inst] = [col_index[fed[f"{inst}.{v}"]] for v in ins]
-        units[inst].bind(ins, outputs[inst])
-    offsets, pos = {}, 0
-    for inst in system.order:
-        offsets[inst] = (pos, pos + len(outputs[inst]))
-        pos += len(outputs[inst])
 
-    latest = [0.0] * len(columns)
-    result_cols = columns + sched_cols
-    n_alloc = n_steps // every + 2
-    rows = np.empty((n_alloc, len(result_cols)))
-    times = np.empty(n_alloc)
-    n_rows = 0
-    current = "initialization"
+def _closed_loop(spec: RunSpec) -> bool:
+    """Whether an NDI controller of the system feeds another unit in a closed-loop mode."""
+    system = spec.system
+    for inst, model in system.components.items():
+        if model != "NDIController" or not any(src.split(".", 1)[0] == inst for src, _ in system.connections):
+            continue
+        modes = {spec.value(f"{inst}.mode")} | {v for _t, v in spec.schedules.get(f"{inst}.mode", ())}
+        if any(m != 0 for m in modes):
+            return True
+    return False
 
-    def fail(exc, inst, t):
-        msgs = units[inst].messages() if inst in units else []
-        detail = "; ".join(m for m in msgs[-5:]) if msgs else ""
-        reason = str(exc) if not detail else f"{exc} -- FMU log: {detail}"
-        part = Result(result_cols, times[:n_rows].copy(), rows[:n_rows].copy(),
-                      stop_reason=f"error in {inst} at t = {t:.6g} s",
-                      messages={i: u.messages() for i, u in units.items()})
-        model = system.components.get(inst, "?")
-        return CoSimError(f"{inst} ({model}) failed at t = {t:.6g} s: {reason}", inst, t, part)
 
+def warn_step(spec: RunSpec) -> str | None:
+    """Warn on stderr (one line, once per process) when a closed-loop run steps above the
+    sampled-data study's limit; returns the warning, if any."""
+    limit = STEP_LIMIT.get(spec.coupling)
+    if limit is None or not spec.step > limit or not _closed_loop(spec):
+        return None
+    text = (f"warning: communication step {spec.step:g} s is above {limit:g} s, the largest step with which "
+            f"the sampled-data study (README, Linear analysis) keeps the closed loop within 10 % of its design "
+            f"under {spec.coupling} coupling")
+    if (spec.step, spec.coupling) not in _WARNED:
+        _WARNED.add((spec.step, spec.coupling))
+        print(f"parafoil-cosim: {text}", file=sys.stderr)
+    return text
+
+
+# ----- the co-simulation ----------------------------------------------------------------------------
+
+def _check_file(spec: RunSpec, key: str, path: str, what: str):
+    """A file a component will read, checked by the models' own loader; RunSpecError naming key."""
+    where = spec.origins.get(key, f"scenario {spec.name}" if spec.name else "run")
+
+    def refuse(reason):
+        raise RunSpecError([Problem(where, key, path, reason)])
+
+    p = Path(path)
+    if not is_file(p):
+        refuse("is a folder, not a file" if os.path.isdir(path) else "no such file")
+    from ..models.errors import ModelInputError, VehicleFileError
     try:
-        # ---- initialization, unit by unit in order ----
-        initialized = set()
-        links = {dst: src for src, dst in list(system.initial_links) + list(initial_links or [])}
+        if what == "wind table":
+            from ..models.wind import load_wind_table
+            load_wind_table(p)
+        else:
+            from ..models.vehicle import load_vehicle
+            load_vehicle(p)
+    except (ModelInputError, VehicleFileError) as exc:
+        refuse(f"not a valid {what}: {exc}")
+    except UnicodeDecodeError as exc:
+        refuse(f"not a valid {what}: not UTF-8 text (byte {exc.start}: {exc.reason})")
+    except OSError as exc:
+        refuse(f"cannot be read: {exc.strerror or exc}")
+
+
+class CoSimulation:
+    """One run of a RunSpec, stage by stage: load, instantiate, initialize, step, finish."""
+
+    def __init__(self, spec: RunSpec, *, progress: bool | None = None):
+        if not isinstance(spec, RunSpec):
+            raise RunSpecError(f"the master runs a RunSpec (runspec.RunSpec); got {type(spec).__name__}")
+        if spec.variants:
+            raise RunSpecError(f"scenario {spec.name} has {len(spec.variants)} variants: run each of its runs() "
+                               f"(one RunSpec per variant)")
+        self.spec = spec
+        self.progress = progress
+        self.units: dict = {}
+        self.fmu_paths: dict = {}
+        self._md: dict = {}
+        self._digests: dict = {}
+        self.provenance = {"package": "parafoil-cosim", "version": package_version(),
+                           "python": platform.python_version(), "backend": spec.backend,
+                           "files": [], "fmus": {}, "model_core": {}}
+        self.recorder: Recorder | None = None
+        self.stop_reason = "stop time"
+        self.wall = 0.0
+
+    # ----- 1. load ---------------------------------------------------------------------------
+    def load(self):
+        """Locate the FMUs (built if missing), read their model descriptions, check and hash
+        every file the run reads."""
+        spec = self.spec
+        warn_step(spec)
+        files = self.provenance["files"]
+
+        def add(what, path, digest=None):
+            files.append({"what": what, "path": str(path), "sha256": digest or sha256_file(path)})
+
+        if spec.source and is_file(spec.source):
+            add("scenario file", spec.source)
+        if spec.system.source and is_file(spec.system.source):
+            add("system file", spec.system.source)
+        for key, path, what in spec.files_read():
+            _check_file(spec, key, path, what)
+            add(f"{what} {key}", path)
+        if spec.backend == "fmu":
+            from fmpy import read_model_description
+            self.fmu_paths = ensure_fmus(spec.fmus, sorted(set(spec.system.components.values())))
+            for model, path in sorted(self.fmu_paths.items()):
+                try:
+                    md = read_model_description(str(path))
+                except Exception as exc:  # noqa: BLE001 - fmpy raises what the zip or XML parser raise
+                    raise RunSpecError(f"FMU {str(path)!r} cannot be read: {type(exc).__name__}: {exc}") from None
+                if md.coSimulation is None or md.coSimulation.modelIdentifier != model:
+                    raise RunSpecError(f"FMU {str(path)!r} is not a co-simulation FMU of model {model!r}")
+                self._md[model] = md
+                self._digests[model] = sha256_file(path)
+                add(f"FMU {model}", path, self._digests[model])
+                self.provenance["fmus"][model] = {"path": str(path), "guid": md.guid}
+        else:
+            add("model package", PACKAGE_ROOT / "models", source_hash(("models",)))
+
+    # ----- 2. instantiate -----------------------------------------------------------------------
+    def instantiate(self):
+        """A unit per instance, bound to its connected inputs and its outputs."""
+        spec, system = self.spec, self.spec.system
         for inst in system.order:
-            current = inst
-            unit = units[inst]
-            setter = unit.queue_start if backend == "fmu" else unit.set_start
-            for name, value in parameters.get(inst, {}).items():
-                system.var(inst, name)   # validates the name
-                setter(name, value)
-            for inst_s, var_s, points in sched_items:
-                if inst_s == inst:
-                    setter(var_s, _schedule_value(points, t0))
-            for name in system.variables(inst, "input"):
-                ref = f"{inst}.{name}"
-                src = fed.get(ref)
-                if src is not None and src.split(".", 1)[0] in initialized:
-                    setter(name, latest[col_index[src]])
-                elif ref in links:
-                    li, lv = links[ref].split(".", 1)
-                    val = parameters.get(li, {}).get(lv, system.var(li, lv).start)
-                    setter(name, val)
-            unit.initialize(t0, t_stop)
-            a, b = offsets[inst]
-            latest[a:b] = unit.get_outputs()
-            initialized.add(inst)
-        times[0] = t0
-        rows[0, :len(columns)] = latest
-        for j, (inst_s, var_s, points) in enumerate(sched_items):
-            rows[0, len(columns) + j] = _schedule_value(points, t0)
-        n_rows = 1
-    except CoSimError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - reported with the unit's name
-        raise fail(exc, current, t0) from exc
+            model = system.components[inst]
+            try:
+                unit = DirectUnit(inst, model) if spec.backend == "direct" else \
+                    FMUUnit(inst, model, self.fmu_paths[model], self._md[model], self._digests[model])
+                self.units[inst] = unit
+                unit.instantiate()
+            except Exception as exc:  # noqa: BLE001 - reported with the unit's name and log
+                self.abort()
+                raise self._error(exc, inst, spec.start_time, "could not be instantiated", partial=False) from exc
+        self.outputs = {inst: system.variables(inst, "output") for inst in system.order}
+        self.columns = [f"{inst}.{v}" for inst in system.order for v in self.outputs[inst]]
+        self.col_index = {c: i for i, c in enumerate(self.columns)}
+        self.fed = system.fed
+        self.sched_items = [(inst, var, points) for inst, var, points in
+                            ((*ref.split(".", 1), pts) for ref, pts in spec.schedules.items())]
+        self.in_src, self.offsets, pos = {}, {}, 0
+        try:
+            for inst in system.order:
+                ins = [v for v in system.variables(inst, "input") if f"{inst}.{v}" in self.fed]
+                self.in_src[inst] = [self.col_index[self.fed[f"{inst}.{v}"]] for v in ins]
+                self.units[inst].bind(ins, self.outputs[inst])
+                self.offsets[inst] = (pos, pos + len(self.outputs[inst]))
+                pos += len(self.outputs[inst])
+        except CoSimError:
+            self.abort()
+            raise
+        self.provenance["model_core"] = {inst: u.core() for inst, u in self.units.items()}
 
-    stop_idx = col_index[stop_when.variable] if stop_when else None
-    if stop_when and latest[stop_idx] < stop_when.below:
-        raise ModelInputError(f"{stop_when.variable} starts at {latest[stop_idx]}, already below the "
-                              f"stop height {stop_when.below}")
-    order = [units[i] for i in system.order]
-    # outputs read every step: the connected ones and the stop variable; the rest only at
-    # output instants (every `every` steps, and at the last step)
-    needed = {src for src, _dst in system.connections}
-    if stop_when:
-        needed.add(stop_when.variable)
-    plan = []
-    for inst in system.order:
-        a, b = offsets[inst]
-        fast = [n for n in outputs[inst] if f"{inst}.{n}" in needed]
-        fast_pos = [col_index[f"{inst}.{n}"] for n in fast]
-        if every > 1:
-            units[inst].bind_fast(fast)
-        plan.append((units[inst], in_src[inst], a, b, fast_pos))
-    jacobi = system.coupling == "jacobi"
-    bar = _progress(n_steps, progress)
-    stop_reason = "stop time"
-    wall0 = _time.perf_counter()
-    k = 0
-    last_sched = [None] * len(sched_items)
-    prev = list(latest)
-    n_cols = len(columns)
-    try:
-        for k in range(n_steps):
-            t = t0 + k * h
-            full = every == 1 or (k + 1) % every == 0 or k == n_steps - 1
-            for j, (inst_s, var_s, points) in enumerate(sched_items):
-                v = _schedule_value(points, t)
-                if v != last_sched[j]:      # piecewise constant: set only on a change
-                    units[inst_s].set_input(var_s, v)
-                    last_sched[j] = v
-            if stop_idx is not None:
-                prev[:] = latest
-            if jacobi:
-                snapshot = list(latest)
-                for unit, src, a, b, fp in plan:
-                    current = unit.instance
-                    if src:
-                        unit.set_inputs([snapshot[i] for i in src])
-                for unit, src, a, b, fp in plan:
-                    current = unit.instance
-                    unit.do_step(t, h)
-                for unit, src, a, b, fp in plan:
-                    current = unit.instance
-                    if full:
+    # ----- 3. initialize ------------------------------------------------------------------------
+    def initialize(self):
+        """Parameters and start values, unit by unit in order; the first row recorded."""
+        spec, system = self.spec, self.spec.system
+        t0 = spec.start_time
+        n_cols = len(self.columns)
+        self.recorder = rec = Recorder(self.columns + [f"{i}.{v}" for i, v, _ in self.sched_items],
+                                       spec.n_steps // spec.every + 2)
+        self.latest = latest = [0.0] * n_cols
+        initialized = set()
+        links = {dst: src for src, dst in list(system.initial_links) + list(spec.initial_links)}
+        current = system.order[0]
+        try:
+            for inst in system.order:
+                current = inst
+                unit = self.units[inst]
+                for name, value in spec.parameters.get(inst, {}).items():
+                    unit.queue_start(name, value)
+                for inst_s, var_s, points in self.sched_items:
+                    if inst_s == inst:
+                        unit.queue_start(var_s, schedule_value(points, t0))
+                for name in system.variables(inst, "input"):
+                    ref = f"{inst}.{name}"
+                    src = self.fed.get(ref)
+                    if src is not None and src.split(".", 1)[0] in initialized:
+                        unit.queue_start(name, latest[self.col_index[src]])
+                    elif ref in links:
+                        unit.queue_start(name, spec.value(links[ref]))
+                unit.initialize(t0, spec.stop_time)
+                a, b = self.offsets[inst]
+                latest[a:b] = unit.get_outputs()
+                initialized.add(inst)
+            rec.times[0] = t0
+            rec.rows[0, :n_cols] = latest
+            for j, (_i, _v, points) in enumerate(self.sched_items):
+                rec.rows[0, n_cols + j] = schedule_value(points, t0)
+            rec.n = 1
+        except Exception as exc:  # noqa: BLE001 - reported with the unit's name
+            err = self._error(exc, current, t0, "failed")
+            self.abort()
+            raise err from exc
+        if spec.stop_below:
+            var, level = spec.stop_below
+            start = latest[self.col_index[var]]
+            if start < level:
+                self.abort()
+                raise RunSpecError([Problem(spec.origins.get("stop_below", f"scenario {spec.name}"), "stop_below",
+                                            [var, level], f"{var} starts at {start!r}, already below the level")])
+
+    # ----- 4. step --------------------------------------------------------------------------------
+    def step(self):
+        """The stepping loop (tuned: one batched set and get per unit per step)."""
+        spec, system, units = self.spec, self.spec.system, self.units
+        t0, h, n_steps, every = spec.start_time, spec.step, spec.n_steps, spec.every
+        columns, col_index, latest = self.columns, self.col_index, self.latest
+        sched_items = self.sched_items
+        stop_when = spec.stop_below
+        stop_idx = col_index[stop_when[0]] if stop_when else None
+        stop_level = stop_when[1] if stop_when else None
+        # outputs read every step: the connected ones and the stop variable; the rest only at
+        # output instants (every `every` steps, and at the last step)
+        needed = {src for src, _dst in system.connections}
+        if stop_when:
+            needed.add(stop_when[0])
+        self._needed = needed
+        plan = []
+        for inst in system.order:
+            a, b = self.offsets[inst]
+            fast = [n for n in self.outputs[inst] if f"{inst}.{n}" in needed]
+            fast_pos = [col_index[f"{inst}.{n}"] for n in fast]
+            if every > 1:
+                units[inst].bind_fast(fast)
+            plan.append((units[inst], self.in_src[inst], a, b, fast_pos))
+        jacobi = system.coupling == "jacobi"
+        rec = self.recorder
+        rows, times, n_rows = rec.rows, rec.times, rec.n
+        bar = _progress(n_steps, self.progress)
+        stop_reason = "stop time"
+        current = system.order[0]
+        wall0 = _time.perf_counter()
+        k = 0
+        last_sched = [None] * len(sched_items)
+        prev = list(latest)
+        n_cols = len(columns)
+        try:
+            for k in range(n_steps):
+                t = t0 + k * h
+                full = every == 1 or (k + 1) % every == 0 or k == n_steps - 1
+                for j, (inst_s, var_s, points) in enumerate(sched_items):
+                    v = schedule_value(points, t)
+                    if v != last_sched[j]:      # piecewise constant: set only on a change
+                        current = inst_s
+                        units[inst_s].set_input(var_s, v)
+                        last_sched[j] = v
+                if stop_idx is not None:
+                    prev[:] = latest
+                if jacobi:
+                    snapshot = list(latest)
+                    for unit, src, a, b, fp in plan:
+                        current = unit.instance
+                        if src:
+                            unit.set_inputs([snapshot[i] for i in src])
+                    for unit, src, a, b, fp in plan:
+                        current = unit.instance
+                        unit.do_step(t, h)
+                    for unit, src, a, b, fp in plan:
+                        current = unit.instance
+                        if full:
+                            latest[a:b] = unit.get_outputs()
+                        elif fp:
+                            for i, v in zip(fp, unit.get_fast()):
+                                latest[i] = v
+                else:
+                    for unit, src, a, b, fp in plan:
+                        current = unit.instance
+                        if src:
+                            unit.set_inputs([latest[i] for i in src])
+                        unit.do_step(t, h)
+                        if full:
+                            latest[a:b] = unit.get_outputs()
+                        elif fp:
+                            for i, v in zip(fp, unit.get_fast()):
+                                latest[i] = v
+                stopped = stop_idx is not None and latest[stop_idx] < stop_level
+                if stopped and not full:
+                    for unit, src, a, b, fp in plan:
+                        current = unit.instance
                         latest[a:b] = unit.get_outputs()
-                    elif fp:
-                        for i, v in zip(fp, unit.get_fast()):
-                            latest[i] = v
-            else:
-                for unit, src, a, b, fp in plan:
-                    current = unit.instance
-                    if src:
-                        unit.set_inputs([latest[i] for i in src])
-                    unit.do_step(t, h)
-                    if full:
-                        latest[a:b] = unit.get_outputs()
-                    elif fp:
-                        for i, v in zip(fp, unit.get_fast()):
-                            latest[i] = v
-            stopped = stop_idx is not None and latest[stop_idx] < stop_when.below
-            if stopped and not full:
-                for unit, src, a, b, fp in plan:
-                    current = unit.instance
-                    latest[a:b] = unit.get_outputs()
-                full = True
-            if full:
-                times[n_rows] = t0 + (k + 1) * h
-                rows[n_rows, :n_cols] = latest
-                for j, v in enumerate(last_sched):
-                    rows[n_rows, n_cols + j] = v      # the value held over this step
-                n_rows += 1
-            if bar is not None and (k & 63) == 0:
-                bar.update(k + 1 - bar.n)
-            if stopped:
-                stop_reason = f"{stop_when.variable} below {stop_when.below:g}"
-                break
-    except Exception as exc:  # noqa: BLE001
+                    full = True
+                if full:
+                    times[n_rows] = t0 + (k + 1) * h
+                    rows[n_rows, :n_cols] = latest
+                    for j, v in enumerate(last_sched):
+                        rows[n_rows, n_cols + j] = v      # the value held over this step
+                    n_rows += 1
+                if bar is not None and (k & 63) == 0:
+                    bar.update(k + 1 - bar.n)
+                if stopped:
+                    stop_reason = f"{stop_when[0]} below {stop_level:g}"
+                    break
+        except Exception as exc:  # noqa: BLE001
+            rec.n = n_rows
+            if bar is not None:
+                bar.close()
+            err = self._error(exc, current, t0 + k * h, "failed")
+            self.abort()
+            raise err from exc
+        self.wall = _time.perf_counter() - wall0
+        rec.n = n_rows
         if bar is not None:
+            bar.update(n_steps - bar.n)
             bar.close()
-        err = fail(exc, current, t0 + k * h)
-        for u in order:
+        self.stop_reason = stop_reason
+        self._last = (prev, k)
+
+    # ----- 5. finish ---------------------------------------------------------------------------------
+    def finish(self) -> Result:
+        """Terminate and free every unit; the Result (touchdown interpolated in the last step)."""
+        spec = self.spec
+        failed = None
+        for inst, u in self.units.items():
+            try:
+                u.terminate()
+            except Exception as exc:  # noqa: BLE001
+                failed = failed or (inst, exc)
+        res = self.recorder.result(stop_reason=self.stop_reason, wall_time_s=self.wall,
+                                   messages={i: u.messages() for i, u in self.units.items()},
+                                   provenance=self.provenance)
+        if spec.stop_below and self.stop_reason != "stop time":
+            prev, k = self._last
+            fresh = None if spec.every == 1 else {self.col_index[c] for c in self._needed}
+            res.touchdown = _crossing(self.columns, prev, self.latest, spec.start_time + k * spec.step, spec.step,
+                                      self.col_index[spec.stop_below[0]], spec.stop_below[1], fresh)
+        if failed is not None:
+            inst, exc = failed
+            raise CoSimError(f"{inst} ({spec.system.components[inst]}) failed to terminate: {exc}", inst,
+                             res.final_time, res)
+        return res
+
+    # ----- failures ------------------------------------------------------------------------------------
+    def abort(self):
+        """Free every unit (after a failure); errors while doing so are ignored."""
+        for u in self.units.values():
             try:
                 u.terminate()
             except Exception:  # noqa: BLE001
                 pass
-        raise err from exc
-    wall = _time.perf_counter() - wall0
-    if bar is not None:
-        bar.update(n_steps - bar.n)
-        bar.close()
-    for u in order:
-        u.terminate()
-    res = Result(result_cols, times[:n_rows].copy(), rows[:n_rows].copy(), stop_reason=stop_reason,
-                 wall_time_s=wall, messages={i: u.messages() for i, u in units.items()})
-    if stop_idx is not None and stop_reason != "stop time":
-        fresh = None if every == 1 else {col_index[c] for c in needed}
-        res.touchdown = _crossing(columns, prev, latest, t0 + k * h, h, stop_idx, stop_when.below, fresh)
-    return res
+
+    def _error(self, exc, inst, t, what, partial=True) -> CoSimError:
+        unit = self.units.get(inst)
+        problems = unit.problems() if unit is not None else []
+        detail = "; ".join(problems[-5:])
+        reason = str(exc) if not detail else f"{exc} -- FMU log: {detail}"
+        part = None
+        if partial and self.recorder is not None:
+            part = self.recorder.result(stop_reason=f"error in {inst} at t = {t:.6g} s",
+                                        messages={i: u.messages() for i, u in self.units.items()},
+                                        provenance=self.provenance)
+        model = self.spec.system.components.get(inst, "?")
+        return CoSimError(f"{inst} ({model}) {what} at t = {t:.6g} s: {reason}", inst, t, part)
+
+
+def run(spec: RunSpec, *, progress: bool | None = None) -> Result:
+    """Run one co-simulation of `spec` through every stage and return its recorded result."""
+    sim = CoSimulation(spec, progress=progress)
+    sim.load()
+    sim.instantiate()
+    sim.initialize()
+    sim.step()
+    return sim.finish()
 
 
 def _crossing(columns, before, after, t_before, h, idx, level, fresh) -> dict:

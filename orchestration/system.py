@@ -1,4 +1,4 @@
-"""System descriptions: which components, how they connect, in which order they step.
+"""System descriptions and their SSP export.
 
 A system is data (a TOML file or a dict), not code:
 
@@ -15,141 +15,22 @@ A system is data (a TOML file or a dict), not code:
                                                      # with the same name
     connections = [["controller.delta_a", "parafoil.delta_a"], ...]   # explicit ones
 
-`resolve()` turns it into an explicit, validated list of (from, to) connections, which
-is what the master steps and what the SSP export writes.
+`load_system()` / `system_from_dict()` (in `runspec`, with the other rules of what to run) turn
+it into a validated `System` with an explicit list of (from, to) connections, which is what
+the master steps and what the SSP export (`export_ssp`, below) writes.
 """
 
 from __future__ import annotations
 
-import math
 import re
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
 
-from ..models.components import Component, ParafoilComponent, WindComponent
-from ..models.errors import ModelInputError
-from .files import read_toml, resolve
-
-
-SYSTEMS_DIR = Path(__file__).parent / "systems"
-COUPLINGS = ("gauss-seidel", "jacobi")
-
-
-def component_classes() -> dict[str, type[Component]]:
-    """Model name -> component class (the direct backend's units, the FMUs' interfaces)."""
-    classes = {ParafoilComponent.MODEL_NAME: ParafoilComponent, WindComponent.MODEL_NAME: WindComponent}
-    try:
-        from ..models.components import ControllerComponent
-        classes[ControllerComponent.MODEL_NAME] = ControllerComponent
-    except ImportError:  # pragma: no cover - during development of the controller component
-        pass
-    return classes
-
-
-class SystemError_(ModelInputError):
-    """A system description is not valid (names the key and the value)."""
-
-
-@dataclass
-class System:
-    name: str
-    components: dict[str, str]                      # instance -> model name
-    order: list[str]
-    coupling: str = "gauss-seidel"
-    connections: list[tuple[str, str]] = field(default_factory=list)   # ("inst.var", "inst.var")
-    initial_links: list[tuple[str, str]] = field(default_factory=list)  # ("a.param", "b.input")
-
-    def variables(self, instance: str, causality: str) -> list[str]:
-        cls = component_classes()[self.components[instance]]
-        return [v.name for v in cls.VARIABLES if v.causality == causality]
-
-    def var(self, instance: str, name: str):
-        cls = component_classes()[self.components[instance]]
-        for v in cls.VARIABLES:
-            if v.name == name:
-                return v
-        raise SystemError_(f"system {self.name!r}: {self.components[instance]} instance {instance!r} "
-                           f"has no variable {name!r}")
-
-    def inputs_fed(self) -> set[str]:
-        return {dst for _src, dst in self.connections}
-
-
-def _split(ref: str, system_name: str, key: str) -> tuple[str, str]:
-    if not isinstance(ref, str) or ref.count(".") < 1:
-        raise SystemError_(f"system {system_name!r}: {key} entry {ref!r} is not 'instance.variable'")
-    inst, var = ref.split(".", 1)
-    return inst, var
-
-
-def system_from_dict(doc: dict, source: str = "<dict>") -> System:
-    name = str(doc.get("name", source))
-    comps = doc.get("components")
-    if not isinstance(comps, dict) or not comps:
-        raise SystemError_(f"system {name!r}: 'components' must map instance names to model names")
-    classes = component_classes()
-    for inst, model in comps.items():
-        if model not in classes:
-            raise SystemError_(f"system {name!r}: component {inst!r} = {model!r} is not a known model; "
-                               f"allowed: {', '.join(sorted(classes))}")
-    order = doc.get("order", list(comps))
-    if sorted(order) != sorted(comps):
-        raise SystemError_(f"system {name!r}: 'order' = {order!r} must list each component once")
-    coupling = doc.get("coupling", "gauss-seidel")
-    if coupling not in COUPLINGS:
-        raise SystemError_(f"system {name!r}: coupling = {coupling!r}; allowed: {', '.join(COUPLINGS)}")
-    sys_ = System(name=name, components=dict(comps), order=list(order), coupling=coupling)
-    conns: list[tuple[str, str]] = []
-    for pair in doc.get("connect_by_name", []):
-        if not (isinstance(pair, list) and len(pair) == 2 and all(p in comps for p in pair)):
-            raise SystemError_(f"system {name!r}: connect_by_name entry {pair!r} must be "
-                               f"[source instance, destination instance]")
-        src, dst = pair
-        outs = set(sys_.variables(src, "output"))
-        for v in sys_.variables(dst, "input"):
-            if v in outs:
-                conns.append((f"{src}.{v}", f"{dst}.{v}"))
-    for pair in doc.get("connections", []):
-        if not (isinstance(pair, list) and len(pair) == 2):
-            raise SystemError_(f"system {name!r}: connection {pair!r} must be [\"a.out\", \"b.in\"]")
-        conns.append((pair[0], pair[1]))
-    seen: dict[str, str] = {}
-    for src, dst in conns:
-        si, sv = _split(src, name, "connection")
-        di, dv = _split(dst, name, "connection")
-        for inst in (si, di):
-            if inst not in comps:
-                raise SystemError_(f"system {name!r}: connection {src} -> {dst} names unknown instance {inst!r}")
-        if sys_.var(si, sv).causality != "output":
-            raise SystemError_(f"system {name!r}: connection source {src} is not an output")
-        if sys_.var(di, dv).causality != "input":
-            raise SystemError_(f"system {name!r}: connection destination {dst} is not an input")
-        if dst in seen and seen[dst] != src:
-            raise SystemError_(f"system {name!r}: input {dst} is fed twice ({seen[dst]} and {src})")
-        seen[dst] = src
-    sys_.connections = list(dict.fromkeys(conns))
-    for pair in doc.get("initial_links", []):
-        if not (isinstance(pair, list) and len(pair) == 2):
-            raise SystemError_(f"system {name!r}: initial link {pair!r} must be [\"a.parameter\", \"b.input\"]")
-        (si, sv), (di, dv) = _split(pair[0], name, "initial_links"), _split(pair[1], name, "initial_links")
-        if si not in comps or di not in comps:
-            raise SystemError_(f"system {name!r}: initial link {pair!r} names an unknown instance")
-        if sys_.var(si, sv).causality != "parameter" or sys_.var(di, dv).causality != "input":
-            raise SystemError_(f"system {name!r}: initial link {pair!r} must go from a parameter to an input")
-        sys_.initial_links.append((pair[0], pair[1]))
-    return sys_
-
-
-def load_system(ref: str | Path | dict = "default") -> System:
-    """A system by built-in name ('default'), file path, or dict."""
-    if isinstance(ref, dict):
-        return system_from_dict(ref)
-    p = resolve(ref, SYSTEMS_DIR, "system", SystemError_)
-    doc, _text = read_toml(p, "system", SystemError_)
-    return system_from_dict(doc, p.stem)
+from .runspec import (COUPLINGS, SYSTEMS_DIR, RunSpec, System, SystemError_, component_classes,  # noqa: F401
+                      load_system, system_from_dict)
 
 
 # ----- SSP export ----------------------------------------------------------------------------
@@ -268,15 +149,6 @@ def ssp_strings_left_out(system: System, fmu_paths: dict[str, Path],
     return out
 
 
-def _value_fits(vtype: str, value) -> bool:
-    """Whether `value` can be bound to an FMU variable of type `vtype` as it is."""
-    if isinstance(value, bool):
-        return vtype == "Boolean"
-    if vtype == "Real":
-        return isinstance(value, (int, float)) and math.isfinite(value)
-    return isinstance(value, {"Integer": int, "String": str}.get(vtype, ()))
-
-
 def _xs_decimal(x: float) -> str:
     """x as an xs:decimal literal (no exponent, as oms.xsd types stepSize) that reads back as the
     same double."""
@@ -287,53 +159,37 @@ def _comment_text(text: str) -> str:
     return " " + text.replace("--", "- -") + " "
 
 
-def export_ssp(system: System, fmu_paths: dict[str, Path], out: Path,
-               parameters: dict[str, dict[str, object]] | None = None, *,
-               step: float = 0.01, stop_time: float = 150.0, start_time: float = 0.0,
-               scenario: str | None = None,
-               schedules: dict[str, list[tuple[float, object]]] | None = None,
-               stop_below: tuple[str, float] | None = None) -> Path:
-    """Write an SSP 1.0 archive: SystemStructure.ssd + resources/<Model>.fmu.
+def export_ssp(spec: RunSpec, fmu_paths: dict[str, Path], out: Path) -> Path:
+    """Write the system and the settings of a run specification as an SSP 1.0 archive:
+    SystemStructure.ssd + resources/<Model>.fmu.
 
     Written so that OMSimulator, libcosim and FMPy's SSP reader import it as written (see the
     notes above): SSD, system and component names mapped to identifiers by `ssp_name` (refused
     when that fails or two components collide); connectors and units from each FMU's
     modelDescription; only component-to-component connections and inline parameter values
-    (`parameters`, instance -> {variable: value}; Real values as the repr of the double);
-    ssd:DefaultExperiment with `start_time` and `stop_time` [s]; the communication step `step`
-    [s] in OMSimulator's system annotation (oms:FixedStepMaster "oms-ma") and in libcosim's
-    annotation of the default experiment.
+    (the specification's parameters, validated with it; Real values as the repr of the double);
+    ssd:DefaultExperiment with its start and stop time [s]; its communication step [s] in
+    OMSimulator's system annotation (oms:FixedStepMaster "oms-ma") and in libcosim's annotation
+    of the default experiment.
 
     String connectors and String values are left out (OMSimulator imports neither, and a String
     connector hides the connectors after it): every importer runs the FMUs' own start values,
     listed with the scenario's values in a comment on each component and in our own
-    `SSP_NOTE_TYPE` annotation on the system, beside the `schedules` and the `stop_below`
-    condition of the scenario, which SSP 1.0 cannot express.
+    `SSP_NOTE_TYPE` annotation on the system, beside the schedules and the stop condition of
+    the scenario, which SSP 1.0 cannot express.
     """
-    for what, v in (("step", step), ("stop time", stop_time), ("start time", start_time)):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise SystemError_(f"SSP export: {what} = {v!r} is not a finite number of seconds")
-    if not step > 0:
-        raise SystemError_(f"SSP export: step = {step!r} must be a positive number of seconds")
-    if not stop_time > start_time:
-        raise SystemError_(f"SSP export: stop time {stop_time!r} must be after the start time {start_time!r}")
+    system, parameters = spec.system, spec.parameters
+    step, stop_time, start_time = spec.step, spec.stop_time, spec.start_time
+    scenario, schedules, stop_below = spec.name or None, spec.schedules, spec.stop_below
     sys_name = ssp_name(system.name, "system name")
     comp_names = ssp_component_names(system)
-    parameters = parameters or {}
     interfaces = {m: _fmu_interface(m, fmu_paths[m]) for m in sorted(set(system.components.values()))}
     for inst, values in parameters.items():
-        if inst not in system.components:
-            raise SystemError_(f"system {system.name!r}: parameters for unknown instance {inst!r}; "
-                               f"instances: {', '.join(system.components)}")
         variables = interfaces[system.components[inst]][0]
-        for name, value in values.items():
+        for name in values:
             if name not in variables or variables[name].causality == "output":
                 raise SystemError_(f"system {system.name!r}: {inst}.{name} is not an input or parameter "
-                                   f"of {system.components[inst]} ({fmu_paths[system.components[inst]]})")
-            vtype = variables[name].type
-            if not _value_fits(vtype, value):
-                raise SystemError_(f"system {system.name!r}: {inst}.{name} = {value!r} does not fit the FMU's "
-                                   f"variable of type {vtype}" + (" (a finite number)" if vtype == "Real" else ""))
+                                   f"of the FMU {fmu_paths[system.components[inst]]}")
     for src, dst in system.connections:
         for ref in (src, dst):
             inst, var = ref.split(".", 1)

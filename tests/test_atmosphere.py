@@ -137,7 +137,7 @@ def test_negative_height_above_ground_is_an_error():
 
 
 def test_field_below_sea_level_is_an_error_as_the_issue_asks():
-    """Dead Sea shore, -430 m: below sea level is outside the model (issue 3)."""
+    """Dead Sea shore, -430 m: below sea level is outside the model."""
     with pytest.raises(ModelInputError, match="field_elevation = -430.0"):
         air_at_height(10.0, field_elevation=-430.0)
 

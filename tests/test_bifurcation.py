@@ -1,4 +1,4 @@
-"""Trim continuation in the rigging angle, stability, folds and Hopf points (issue 6, seed Fig. 3-4).
+"""Trim continuation in the rigging angle, stability, folds and Hopf points (seed Fig. 3-4).
 
 Verifies: the continuation against independent direct trims (models.trim.find_trims /
 solve_trim, a different solver: Levenberg-Marquardt from spread guesses) at sampled mu,

@@ -128,7 +128,7 @@ BAD = [
     # (what to change, the words the message must contain)
     (('"wind.turbulence" = "none"', '"wind.turbulance" = "none"'),
      ["[parameters]", "'turbulance'", "has no variable", "turbulence"]),
-    (('"wind.turbulence" = "none"', '"parafoil.h0" = -5.0'), ["parafoil.h0", "-5.0", "within [0.0, 30000.0]"]),
+    (('"wind.turbulence" = "none"', '"parafoil.h0" = -5.0'), ["parafoil.h0", "-5.0", "within [0.0, 15000.0]"]),
     (('low = 60.0, high = 90.0', 'low = 60.0, high = 40000.0'), ["parafoil.h0", "40000.0", "within"]),
     (('distribution = "uniform", low = 60.0, high = 120.0', 'distribution = "gamma", low = 60.0, high = 120.0'),
      ["upwind", "'gamma'", "uniform, normal, choice, integer"]),

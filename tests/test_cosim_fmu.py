@@ -34,10 +34,10 @@ from parafoil_cosim.fmus.parafoil9dof import Parafoil9DOF
 from parafoil_cosim.fmus.wind_atmosphere import WindAtmosphere
 from parafoil_cosim.models import components
 from parafoil_cosim.models.dynamics import STATE_NAMES
-from parafoil_cosim.orchestration.master import CoSimError, StopWhen, run
+from parafoil_cosim.orchestration.master import CoSimError, run
 from parafoil_cosim.orchestration.runner import run_scenario
+from parafoil_cosim.orchestration.runspec import RunSpec
 from parafoil_cosim.orchestration.scenarios import load_scenario
-from parafoil_cosim.orchestration.system import load_system
 
 from test_fmu_parafoil import FMI_DISCARD, FMI_ERROR, Host  # noqa: E402  (tests/ is on sys.path)
 
@@ -49,14 +49,15 @@ D = math.degrees
 R_TURN = 15.66          # deg/s, the seed's full-brake turn rate (its Fig. 13 command)
 
 
+def fmu_dir(built_fmus) -> str:
+    return str(Path(built_fmus["Parafoil9DOF"]).parent)
+
+
 def fly(built_fmus, name, stop=None, backend="fmu", h=None, **overrides):
     """Run a built-in scenario (optionally shortened) through the master."""
-    sc = load_scenario(name)
-    sc = sc.with_overrides(stop=stop, step=h, sets=[f"{k}={v}" for k, v in overrides.items()])
-    return run(sc.system, backend=backend, fmus=built_fmus if backend == "fmu" else None,
-               parameters=sc.parameters, schedules=sc.schedules, initial_links=sc.initial_links,
-               t_stop=sc.stop_time, h=sc.step,
-               stop_when=StopWhen(*sc.stop_below) if sc.stop_below else None, progress=False)
+    sc = load_scenario(name).with_overrides([f"{k}={v}" for k, v in overrides.items()], stop=stop, step=h,
+                                            backend=backend, fmus=fmu_dir(built_fmus))
+    return run(sc, progress=False)
 
 
 def at(res, name, t):
@@ -114,7 +115,7 @@ def test_interface_counts(built_fmus):
         md = read_model_description(str(built_fmus[m]))
         assert {c: sum(v.causality == c for v in md.modelVariables) for c in kinds} == counts[m]
     print("FMU interfaces (parameters, inputs, outputs):", counts)
-    assert counts["WindAtmosphere"] == {"parameter": 10, "input": 3, "output": 6}       # issue 5
+    assert counts["WindAtmosphere"] == {"parameter": 10, "input": 3, "output": 6}
     assert counts["Parafoil9DOF"]["input"] == 6 and counts["Parafoil9DOF"]["output"] == 26
     # the controller's measured inputs are named exactly like the plant's outputs
     plant_out = set(components.ParafoilComponent().names("output"))
@@ -392,32 +393,42 @@ def test_heading_tracking_whole_flight(built_fmus):
 
 # ----- failures -------------------------------------------------------------------------------------
 
-def test_a_nan_input_ends_the_run_with_a_clear_error_and_the_partial_result(built_fmus):
+def _below_ground(built_fmus, **kw) -> RunSpec:
+    """A glide from 5 m with no stop condition: the plant goes below the ground, where the wind
+    unit's height input (>= 0) fails the step."""
+    return RunSpec(system="default", parameters={"controller": {"mode": 0}, "parafoil": {"h0": 5.0}},
+                   stop_time=3.0, step=0.01, fmus=fmu_dir(built_fmus), **kw)
+
+
+def test_a_failing_unit_ends_the_run_naming_the_real_cause_and_keeps_the_partial_result(built_fmus, glide):
+    """The error names the unit, the time (h0 over the trimmed glide's descent rate, within a
+    step) and the FMU's own reason; of the FMU's log only errors and warnings are quoted, not its
+    information messages (the instance logs "instantiated in ..." with logging on)."""
     with pytest.raises(CoSimError) as info:
-        run(load_system("default"), backend="fmu", fmus=built_fmus, parameters={"controller": {"mode": 2}},
-            schedules={"controller.psi_cmd": [(0.0, 0.0), (1.0, float("nan"))]},
-            t_stop=5.0, h=0.01, progress=False)
+        run(_below_ground(built_fmus), progress=False)
     err = info.value
     text = str(err)
-    assert err.instance == "controller" and err.time == pytest.approx(1.0)
-    assert "controller (NDIController) failed at t = 1 s" in text
-    assert "FMU log" in text and "doStep at t = 1.0 s" in text and "psi_cmd = nan" in text, text
-    assert err.partial is not None and len(err.partial.time) == 101
-    assert err.partial.final_time == pytest.approx(1.0)
+    descent = glide.airspeed * math.sin(glide.gamma)
+    assert err.instance == "wind" and err.time == pytest.approx(5.0 / descent, abs=0.011)
+    assert text.startswith(f"wind (WindAtmosphere) failed at t = {err.time:.6g} s: fmi2DoStep returned fmi2Discard")
+    assert "FMU log: [logStatusError]" in text and "input h = -" in text and "outside [0.0, " in text, text
+    logged = err.partial.messages["wind"]
+    assert any(m.startswith("[logAll] instantiated in") for m in logged), logged
+    assert "[logAll]" not in text and "instantiated in" not in text
+    assert err.partial is not None and len(err.partial.time) == round(err.time / 0.01) + 1
+    assert err.partial.final_time == pytest.approx(err.time)
     assert np.all(np.isfinite(err.partial["parafoil.h"]))
 
 
 def test_run_scenario_writes_the_partial_result_and_the_error(built_fmus, tmp_path):
-    sc = load_scenario("heading-tracking").with_overrides(stop=3.0)
-    sc.schedules["controller.psi_cmd"] = [(0.0, 0.0), (1.0, float("nan"))]
-    fmu_dir = Path(built_fmus["Parafoil9DOF"]).parent
     with pytest.raises(CoSimError):
-        run_scenario(sc, tmp_path, backend="fmu", fmu_dir=fmu_dir, progress=False, plots=False)
+        run_scenario(_below_ground(built_fmus, name="below-ground"), tmp_path, progress=False, plots=False)
     rows = np.loadtxt(tmp_path / "result.csv", delimiter=",", skiprows=1)
-    assert rows.shape[0] == 101 and rows[-1, 0] == pytest.approx(1.0)
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["stop_reason"] == "error" and summary["backend"] == "fmu"
-    assert "psi_cmd" in summary["error"] and "controller" in summary["error"]
+    assert "input h = -" in summary["error"] and "wind" in summary["error"]
+    assert rows[-1, 0] == pytest.approx(summary["final_time"]) and rows[-1, 0] < 3.0
+    assert summary["run"]["parameters"]["parafoil.h0"] == 5.0
 
 
 def test_the_fmus_survive_many_loads_from_deleted_folders(built_fmus):

@@ -9,7 +9,6 @@ scenario: the same calls on the same code give the same doubles, bit for bit.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import io
 import os
@@ -53,9 +52,9 @@ def scenario():
 
 
 def _master(scenario, built_fmus, coupling=None):
-    system = scenario.system if coupling is None else dataclasses.replace(scenario.system, coupling=coupling)
-    return run(system, fmus=built_fmus, parameters=scenario.parameters, schedules=scenario.schedules,
-               initial_links=scenario.initial_links, t_stop=FLIGHT_S, h=scenario.step, progress=False)
+    spec = dataclasses.replace(scenario, stop_below=None).with_overrides(
+        stop=FLIGHT_S, coupling=coupling, fmus=str(next(iter(built_fmus.values())).parent))
+    return run(spec, progress=False)
 
 
 def _host_run(host, scenario, unpacked, tmp_path, **plan):
@@ -304,10 +303,10 @@ def test_pythonfmus_binary_needs_the_fmu_env_recipe_and_then_churns_thread_state
     if host_env().libpython is None:
         pytest.skip("this Python has no shared libpython")
     scenario = load_scenario("heading-tracking")
-    wind_only = copy.deepcopy(scenario)
-    wind_only.system = dataclasses.replace(scenario.system, components={"wind": "WindAtmosphere"},
-                                           order=["wind"], connections=[], initial_links=[])
-    wind_only.parameters, wind_only.schedules, wind_only.initial_links = {}, {}, []
+    wind_only = dataclasses.replace(
+        scenario, system=dataclasses.replace(scenario.system, components={"wind": "WindAtmosphere"},
+                                             order=["wind"], connections=[], initial_links=[]),
+        parameters={}, schedules={}, initial_links=[], stop_below=None)
     plan = c_host.write_plan(tmp_path / "plan.txt", wind_only, {"WindAtmosphere": pythonfmu_wind},
                              stop_time=1.0, tstate=True)
     r = c_host.run_host(host, "run", plan)

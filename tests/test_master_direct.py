@@ -11,9 +11,10 @@ from parafoil_cosim.models.errors import ModelInputError
 from parafoil_cosim.models.integrators import simulate
 from parafoil_cosim.models.trim import trim
 from parafoil_cosim.models.vehicle import default_vehicle
-from parafoil_cosim.orchestration.master import CoSimError, StopWhen, run
+from parafoil_cosim.orchestration.master import CoSimError, run
 from parafoil_cosim.orchestration.runner import run_scenario
-from parafoil_cosim.orchestration.scenarios import ScenarioError, load_scenario, parse_value
+from parafoil_cosim.orchestration.runspec import RunSpec, RunSpecError, quantity
+from parafoil_cosim.orchestration.scenarios import load_scenario
 from parafoil_cosim.orchestration.system import SystemError_, load_system, system_from_dict
 
 
@@ -40,9 +41,9 @@ def test_open_loop_master_run_equals_the_model_alone(system):
     the trajectories agree to rounding once the model is given the density sequence the wind
     unit produced (Gauss-Seidel: in step k the plant uses the wind's output of that step,
     the density at its height at t_k)."""
-    res = run(system, backend="direct", parameters={"controller": {"mode": 0, "delta_a_open": 0.1},
-                                                    "parafoil": {"h0": 1000.0}},
-              t_stop=5.0, h=0.01, progress=False)
+    res = run(RunSpec(system=system, backend="direct", parameters={"controller": {"mode": 0, "delta_a_open": 0.1},
+                                                                   "parafoil": {"h0": 1000.0}},
+                      stop_time=5.0, step=0.01), progress=False)
     rho = res["wind.rho"]
     v = default_vehicle()
     params = model_params(v)
@@ -57,9 +58,9 @@ def test_jacobi_delays_the_command_by_one_step(system):
     """Under Jacobi coupling the plant sees the controller's output of the previous step."""
     sysj = system_from_dict({**_doc(), "coupling": "jacobi"})
     kw = dict(backend="direct", parameters={"controller": {"mode": 1}},
-              schedules={"controller.r_cmd": [(0.0, 0.0), (0.5, 0.1)]}, t_stop=2.0, h=0.01, progress=False)
-    gs = run(system, **kw)
-    ja = run(sysj, **kw)
+              schedules={"controller.r_cmd": [(0.0, 0.0), (0.5, 0.1)]}, stop_time=2.0, step=0.01)
+    gs = run(RunSpec(system=system, **kw), progress=False)
+    ja = run(RunSpec(system=sysj, **kw), progress=False)
     da_gs, da_ja = gs["controller.delta_a"], ja["controller.delta_a"]
     k = int(np.argmax(np.abs(da_gs) > 1e-9))
     assert k > 0 and abs(da_ja[k]) > 1e-9          # both compute the command at the same step
@@ -77,8 +78,8 @@ def _doc():
 
 
 def test_stop_condition_and_touchdown_interpolation(system):
-    res = run(system, backend="direct", parameters={"controller": {"mode": 0}, "parafoil": {"h0": 30.0}},
-              t_stop=60.0, h=0.01, stop_when=StopWhen("parafoil.h", 9.1), progress=False)
+    res = run(RunSpec(system=system, backend="direct", parameters={"controller": {"mode": 0}, "parafoil": {"h0": 30.0}},
+                      stop_time=60.0, step=0.01, stop_below=("parafoil.h", 9.1)), progress=False)
     assert res.stop_reason.startswith("parafoil.h below")
     td = res.touchdown
     assert td["parafoil.h"] == pytest.approx(9.1, abs=1e-9)
@@ -86,19 +87,24 @@ def test_stop_condition_and_touchdown_interpolation(system):
     assert td["time"] == pytest.approx((30.0 - 9.1) / descent, rel=0.02)
 
 
-def test_a_failing_unit_names_itself_and_keeps_the_partial_result(system):
+def test_a_failing_unit_names_itself_and_keeps_the_partial_result(system, glide):
+    """Gliding from 5 m with no stop condition, the plant goes below the ground: the wind unit,
+    whose height input must be >= 0, fails in the first step whose start height is negative,
+    after h0 / descent rate (the trimmed glide's, an independent computation)."""
+    spec = RunSpec(system=system, backend="direct", parameters={"controller": {"mode": 0}, "parafoil": {"h0": 5.0}},
+                   stop_time=5.0, step=0.01)
     with pytest.raises(CoSimError) as info:
-        run(system, backend="direct", parameters={"controller": {"mode": 2}},
-            schedules={"controller.psi_cmd": [(0.0, 0.0), (1.0, float("nan"))]},
-            t_stop=5.0, h=0.01, progress=False)
+        run(spec, progress=False)
     err = info.value
-    assert err.instance == "controller" and err.time == pytest.approx(1.0)
-    assert "psi_cmd" in str(err) and "controller (NDIController)" in str(err)
-    assert err.partial is not None and err.partial.final_time == pytest.approx(1.0)
-    assert len(err.partial.time) == 101
+    descent = glide.airspeed * math.sin(glide.gamma)
+    assert err.instance == "wind" and err.time == pytest.approx(5.0 / descent, abs=0.011)
+    assert "wind (WindAtmosphere) failed at t = " in str(err) and "input h = -" in str(err)
+    assert err.partial is not None and err.partial.final_time == pytest.approx(err.time)
+    assert len(err.partial.time) == round(err.time / 0.01) + 1
+    assert err.partial["parafoil.h"][-1] < 0.0 < err.partial["parafoil.h"][-2]
 
 
-def test_bad_system_descriptions_are_refused_by_key():
+def test_bad_system_descriptions_are_refused_by_key_all_at_once():
     doc = _doc()
     with pytest.raises(SystemError_, match="coupling"):
         system_from_dict({**doc, "coupling": "newton"})
@@ -106,29 +112,41 @@ def test_bad_system_descriptions_are_refused_by_key():
         system_from_dict({**doc, "components": {**doc["components"], "parafoil": "Parafoil10DOF"}})
     with pytest.raises(SystemError_, match="fed twice"):
         system_from_dict({**doc, "connections": [["wind.rho", "parafoil.rho"], ["wind.T", "parafoil.rho"]]})
+    with pytest.raises(SystemError_) as info:
+        system_from_dict({**doc, "coupling": "newton", "order": ["wind"], "colour": "red",
+                          "initial_links": [["parafoil.h", "wind.h"]]})
+    text = str(info.value)
+    assert text.startswith("4 problems:") and "\n" not in text
+    for words in ("coupling = 'newton'", "gauss-seidel, jacobi", "order = ['wind']", "colour", "allowed:",
+                  "initial link source parafoil.h is not parameter"):
+        assert words in text, words
 
 
 def test_scenario_values_and_overrides():
-    assert parse_value("90 deg", "x") == pytest.approx(math.pi / 2)
-    assert parse_value("15.66 deg/s", "x") == pytest.approx(math.radians(15.66))
-    with pytest.raises(ScenarioError, match="furlong"):
-        parse_value("3 furlong", "x")
+    assert quantity("90 deg", "x", "rad") == pytest.approx(math.pi / 2)
+    assert quantity("15.66 deg/s", "x", "rad/s") == pytest.approx(math.radians(15.66))
+    assert quantity("2 km", "x", "m") == 2000.0
+    with pytest.raises(RunSpecError, match="furlong"):
+        quantity("3 furlong", "x")
+    with pytest.raises(RunSpecError, match="'deg' measures rad"):
+        quantity("3 deg", "x", "m")
     sc = load_scenario("landing").with_overrides(["wind.profile=B", "parafoil.h0=400"])
     assert sc.parameters["wind"]["profile"] == "B" and sc.parameters["parafoil"]["h0"] == 400.0
-    with pytest.raises(ScenarioError, match="no variable 'h00'"):
+    assert sc.overrides == ("wind.profile=B", "parafoil.h0=400")
+    with pytest.raises(RunSpecError, match="no variable 'h00'"):
         load_scenario("glide").with_overrides(["parafoil.h00=3"])
-    with pytest.raises(ScenarioError, match=r"within \[0.0, 30000.0\]"):
+    with pytest.raises(RunSpecError, match=r"within \[0.0, "):
         load_scenario("glide").with_overrides(["parafoil.h0=-5"])
-    with pytest.raises(ScenarioError, match="built-in"):
+    with pytest.raises(RunSpecError, match="built-in"):
         load_scenario("nope")
-    with pytest.raises(ScenarioError, match="must be one of calm, constant, log, A, B, C, D, table"):
+    with pytest.raises(RunSpecError, match="must be one of calm, constant, log, A, B, C, D, table"):
         load_scenario("landing").with_overrides(["wind.profile=E"])
     assert load_scenario("landing").with_overrides(["wind.profile=b"]).parameters["wind"]["profile"] == "b"
 
 
 def test_run_scenario_writes_result_summary_and_plot(tmp_path):
-    sc = load_scenario("glide").with_overrides(stop=3.0)
-    s = run_scenario(sc, tmp_path, backend="direct", progress=False)
+    sc = load_scenario("glide").with_overrides(stop=3.0, backend="direct")
+    s = run_scenario(sc, tmp_path, progress=False)
     header = (tmp_path / "result.csv").read_text().splitlines()[0].split(",")
     assert header[0] == "time" and "parafoil.h" in header and "controller.delta_a" in header
     data = np.loadtxt(tmp_path / "result.csv", delimiter=",", skiprows=1)
@@ -143,7 +161,7 @@ def test_run_scenario_writes_result_summary_and_plot(tmp_path):
 
 def test_bad_step_is_refused(system):
     with pytest.raises(ModelInputError, match="step"):
-        run(system, backend="direct", t_stop=1.0, h=-0.01, progress=False)
+        RunSpec(system=system, backend="direct", stop_time=1.0, step=-0.01)
 
 
 def test_output_interval_samples_the_result_without_changing_the_flight(system):
@@ -151,10 +169,10 @@ def test_output_interval_samples_the_result_without_changing_the_flight(system):
     co-simulation: the sampled rows equal the full-rate rows at the same times, and the
     touchdown (interpolated in the last step) is the same."""
     kw = dict(backend="direct", parameters={"controller": {"mode": 2}, "parafoil": {"h0": 60.0}},
-              schedules={"controller.psi_cmd": [(0.0, 0.0), (2.0, 0.5)]}, t_stop=30.0, h=0.01,
-              stop_when=StopWhen("parafoil.h", 9.1), progress=False)
-    full = run(system, **kw)
-    samp = run(system, output_interval=0.1, **kw)
+              schedules={"controller.psi_cmd": [(0.0, 0.0), (2.0, 0.5)]}, stop_time=30.0, step=0.01,
+              stop_below=("parafoil.h", 9.1))
+    full = run(RunSpec(system=system, **kw), progress=False)
+    samp = run(RunSpec(system=system, output_interval=0.1, **kw), progress=False)
     assert len(samp.time) < len(full.time) / 9
     idx = np.searchsorted(full.time, samp.time)
     np.testing.assert_allclose(samp.time, full.time[idx], atol=1e-12)
@@ -162,7 +180,7 @@ def test_output_interval_samples_the_result_without_changing_the_flight(system):
     for key in ("time", "parafoil.x_n", "parafoil.y_e", "parafoil.psi_p"):
         assert samp.touchdown[key] == pytest.approx(full.touchdown[key], abs=1e-9)
     with pytest.raises(ModelInputError, match="multiple"):
-        run(system, backend="direct", t_stop=1.0, h=0.01, output_interval=0.015, progress=False)
+        RunSpec(system=system, backend="direct", stop_time=1.0, step=0.01, output_interval=0.015)
 
 
 def test_a_refused_component_state_changes_nothing():

@@ -30,8 +30,9 @@ from fmpy.ssp.ssd import read_ssd
 
 from parafoil_cosim.models.errors import ModelInputError
 from parafoil_cosim.orchestration.cli import main
+from parafoil_cosim.orchestration.runspec import RunSpec
 from parafoil_cosim.orchestration.scenarios import load_scenario
-from parafoil_cosim.orchestration.system import export_ssp, load_system, system_from_dict
+from parafoil_cosim.orchestration.system import export_ssp, system_from_dict
 
 try:  # Python >= 3.11
     import tomllib
@@ -65,11 +66,8 @@ def _interfaces(built_fmus) -> dict:
 
 def _export(built_fmus, tmp_path, scenario_name="heading-tracking", **kw):
     """Export a built-in scenario as the CLI does; (path, text of the SSD, root element with comments)."""
-    sc = load_scenario(scenario_name)
-    args = dict(step=sc.step, stop_time=sc.stop_time, scenario=sc.name, schedules=sc.schedules,
-                stop_below=sc.stop_below)
-    args.update(kw)
-    out = export_ssp(sc.system, built_fmus, tmp_path / f"{scenario_name}.ssp", sc.parameters, **args)
+    sc = load_scenario(scenario_name).with_overrides(**kw)
+    out = export_ssp(sc, built_fmus, tmp_path / f"{scenario_name}.ssp")
     return out, *_read(out)
 
 
@@ -216,9 +214,9 @@ def test_scenario_parameters_are_bound_with_their_exact_values(built_fmus, tmp_p
 
 def test_a_double_is_bound_to_the_last_bit(built_fmus, tmp_path):
     x = 0.1 + 0.2                                  # 0.30000000000000004: not the decimal 0.3
-    out = export_ssp(load_system("default"), built_fmus, tmp_path / "x.ssp",
-                     {"parafoil": {"x0_n": x, "h0": 1.0 / 3.0}, "wind": {"seed": 3},
-                      "controller": {"calibrate_guidance": True}})
+    spec = RunSpec(system="default", parameters={"parafoil": {"x0_n": x, "h0": 1.0 / 3.0}, "wind": {"seed": 3},
+                                                 "controller": {"calibrate_guidance": True}})
+    out = export_ssp(spec, built_fmus, tmp_path / "x.ssp")
     bound = _bindings(_read(out)[1])
     assert bound["parafoil"]["x0_n"] == ("Real", "0.30000000000000004")
     assert float(bound["parafoil"]["h0"][1]) == 1.0 / 3.0
@@ -322,7 +320,7 @@ def _system_doc(**changes) -> dict:
 def test_a_system_name_that_cannot_be_an_identifier_is_refused_naming_it_and_the_rule(built_fmus, tmp_path, name):
     system = system_from_dict(_system_doc(name=name))
     with pytest.raises(ModelInputError) as exc:
-        export_ssp(system, built_fmus, tmp_path / "bad.ssp")
+        export_ssp(RunSpec(system=system), built_fmus, tmp_path / "bad.ssp")
     assert repr(name) in str(exc.value) and RULE in str(exc.value)
     assert not (tmp_path / "bad.ssp").exists()
 
@@ -330,16 +328,19 @@ def test_a_system_name_that_cannot_be_an_identifier_is_refused_naming_it_and_the
 def test_two_component_names_that_map_to_the_same_identifier_are_refused_naming_both(built_fmus, tmp_path):
     doc = {"name": "two_winds", "components": {"wind-a": "WindAtmosphere", "wind_a": "WindAtmosphere"}}
     with pytest.raises(ModelInputError) as exc:
-        export_ssp(system_from_dict(doc), built_fmus, tmp_path / "bad.ssp")
+        export_ssp(RunSpec(system=system_from_dict(doc)), built_fmus, tmp_path / "bad.ssp")
     assert "'wind-a'" in str(exc.value) and "'wind_a'" in str(exc.value)
 
 
 def test_a_value_that_does_not_fit_the_fmus_variable_is_refused_naming_it(built_fmus, tmp_path):
-    """controller.mode is an Integer in the FMU: 2.5 would be truncated, so it is refused."""
+    """controller.mode is an Integer in the FMU: 2.5 would be truncated, so the run specification
+    the export takes refuses it."""
     assert _interfaces(built_fmus)["NDIController"]["mode"].type == "Integer"
     with pytest.raises(ModelInputError) as exc:
-        export_ssp(load_system("default"), built_fmus, tmp_path / "bad.ssp", {"controller": {"mode": 2.5}})
+        export_ssp(RunSpec(system="default", parameters={"controller": {"mode": 2.5}}), built_fmus,
+                   tmp_path / "bad.ssp")
     assert "controller.mode = 2.5" in str(exc.value) and "Integer" in str(exc.value)
+    assert not (tmp_path / "bad.ssp").exists()
 
 
 def test_the_cli_refuses_a_bad_system_name_with_exit_status_2_naming_it(built_fmus, tmp_path, capsys):

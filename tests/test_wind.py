@@ -136,7 +136,7 @@ def test_profiles_b_and_c_are_a_scaled_down():
 
 
 def test_profile_d_is_nearly_calm_near_the_ground():
-    """Seed 001: wind D 'very nearly zero' at low altitude; issue 3: under 1 m/s below 10 m."""
+    """Seed 001: wind D 'very nearly zero' at low altitude; here: under 1 m/s below 10 m."""
     for h in np.linspace(0.0, 10.0, 101):
         assert _speed("D", h) < 1.0
     assert _speed("D", 9.144) < 0.1  # 30 ft, where the study's runs end

@@ -1,4 +1,4 @@
-"""Linear analysis of the NDI closed loop (issue 6): bandwidths, margins, zero dynamics,
+"""Linear analysis of the NDI closed loop: bandwidths, margins, zero dynamics,
 sampled-data (co-simulation) effects and robustness to an onboard-model mismatch.
 
 The closed loop is built from python-control nonlinear systems on the product's own
@@ -58,8 +58,22 @@ command computed at the previous step (one step of delay, an extra state). The s
 bandwidth (discrete frequency response on the unit circle; python-control 0.10.2's
 `bandwidth` evaluates discrete systems at z = j omega and fails, so `dt_bandwidth`
 does the same -3 dB search on z = exp(j omega h)) and crossover (`stability_margins`)
-are reported per h, and the largest h for which both stay within 10 % of design is
-found by bisection.
+are reported per h. The largest h is the end of the first passing interval: scanning up
+from 1 ms in steps of 5 %, the first step at which either figure leaves the 10 % band (or
+a loop goes unstable) is bisected against the step before it. The figures need not be
+monotonic in h (with a mismatched onboard model the inner bandwidth falls, rises and falls
+again), so a larger step that passes again does not count.
+
+Phase margins are reported in (-180, 180] deg: 180 deg plus the open loop's phase at the
+gain crossover, wrapped (negative: the loop lags -1 there).
+
+The exit status of `parafoil-cosim linear` is set by the four design checks of the loop
+analysed (inner, inner in the turn, outer, zero dynamics); the robustness runs are
+reported beside them, not checked: they state what a model error does (the seed's law is
+expected to fail them), and `--mismatch FACTOR` makes a mismatched loop the one checked.
+A zero-dynamics set with no mode (every mode a pole of the loop, as with a mismatched
+onboard model in the turn) is neither a pass nor a failure: the report says there is no
+such mode and the check is `null` in the JSON when neither set has one.
 """
 
 from __future__ import annotations
@@ -73,7 +87,7 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import positive_float
-from .plots import save_figure
+from .plots import save_figure, wrap_deg
 from ..models.controller import NDIConfig, NDIController
 from ..models.dynamics import model_params, rhs
 from ..models.errors import ModelInputError
@@ -453,8 +467,15 @@ def dt_margins(L) -> dict:
                 "phase_crossover": math.nan}
     j = int(idx[0])
     wc = brentq(lambda x: abs(freq_response(L, [x])[0]) - 1.0, w[j], w[j + 1], xtol=1e-13)
-    pm = 180.0 + math.degrees(float(np.angle(freq_response(L, [wc])[0])))
+    pm = phase_margin_deg(freq_response(L, [wc])[0])
     return {"crossover": float(wc), "phase_margin_deg": pm, "gain_margin": math.nan, "phase_crossover": math.nan}
+
+
+def phase_margin_deg(L_at_crossover) -> float:
+    """Phase margin [deg] in (-180, 180] from the open loop's value at a gain crossover:
+    180 deg plus its phase, wrapped (the angle between L and -1, positive when L lies
+    counter-clockwise of -1, i.e. has less lag than -180 deg)."""
+    return wrap_deg(180.0 + math.degrees(float(np.angle(L_at_crossover))))
 
 
 def margins(L) -> dict:
@@ -468,8 +489,9 @@ def margins(L) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         gm, pm, sm, wpc, wgc, wms = control.stability_margins(L)
-    return {"crossover": float(wgc), "phase_margin_deg": float(pm), "gain_margin": float(gm),
-            "phase_crossover": float(wpc)}
+    # python-control returns the margin in [-180, 180); the convention here is (-180, 180]
+    return {"crossover": float(wgc), "phase_margin_deg": wrap_deg(float(pm)) if math.isfinite(pm) else float(pm),
+            "gain_margin": float(gm), "phase_crossover": float(wpc)}
 
 
 def _siso(sys, out: str, inp: int = 0):
@@ -480,6 +502,41 @@ def _siso(sys, out: str, inp: int = 0):
 
 def _c(z) -> list:
     return [float(np.real(z)), float(np.imag(z))]
+
+
+H_SCAN_MIN = 1e-3          # [s] the smallest communication step of the largest-h scan
+H_SCAN_RATIO = 1.05        # successive steps of the scan
+H_SCAN_RTOL = 1e-4         # relative width of the final bracket
+
+
+def first_failure(passes, h_min: float = H_SCAN_MIN, h_max: float = 0.5, ratio: float = H_SCAN_RATIO,
+                  rtol: float = H_SCAN_RTOL) -> tuple:
+    """(lo, hi): the end of the first passing interval of `passes(h)` scanning up from h_min.
+
+    Steps h_min, h_min ratio, h_min ratio^2, ... up to h_max are tried in order until
+    one fails; the bracket between it and the step before is narrowed by bisection to
+    rtol. lo passes, hi fails, and every scanned step below lo passes; a step beyond hi
+    that passes again does not matter. (None, h_min) when h_min fails already, (h_max,
+    None) when nothing fails. A failing stretch shorter than one scan step (5 % of h)
+    can be missed: that is the scan's resolution."""
+    if not passes(float(h_min)):
+        return None, float(h_min)
+    n = int(math.ceil(math.log(h_max / h_min) / math.log(ratio)))
+    grid = np.geomspace(h_min, h_max, n + 1)
+    lo = float(grid[0])
+    for h in grid[1:]:
+        if passes(float(h)):
+            lo = float(h)
+            continue
+        hi = float(h)
+        while hi - lo > rtol * hi:
+            mid = 0.5 * (lo + hi)
+            if passes(mid):
+                lo = mid
+            else:
+                hi = mid
+        return lo, hi
+    return float(h_max), None
 
 
 # ----- design references (the ideal cascade) -------------------------------------------------
@@ -711,8 +768,10 @@ class Analysis:
         # names of the neutral modes: the state directions spanning the null space
         names = _neutral_names(A)
         rest = sorted(rest, key=lambda z: (-z.real, abs(z.imag)))
-        return {"modes": [_c(z) for z in rest], "stable": bool(all(z.real < 0 for z in rest)),
-                "max_real": float(max(z.real for z in rest)) if rest else -math.inf,
+        # no mode outside the loop's own poles (all of them observable from r_p): nothing to
+        # check, neither a pass nor a failure (the loop's poles are the inner check's)
+        return {"modes": [_c(z) for z in rest], "stable": bool(all(z.real < 0 for z in rest)) if rest else None,
+                "max_real": float(max(z.real for z in rest)) if rest else None,
                 "loop_poles": [_c(z) for z in own],
                 "structural": {"count": int(np.sum(neutral)), "states": names,
                                "eigenvalues": [_c(z) for z in lam[neutral]]}}
@@ -772,26 +831,17 @@ class Analysis:
         return self.sampled_loop("heading", h, coupling, "psi_p")
 
     def largest_h(self, coupling: str, h_max: float = 0.5) -> dict:
-        """Largest communication step for which the sampled inner bandwidth and outer
-        crossover both stay within the tolerance of design (scan, then bisection)."""
-        grid = np.geomspace(1e-3, h_max, 16)
-        last_ok = None
-        for h in grid:
-            if self.sampled(float(h), coupling)["ok"]:
-                last_ok = float(h)
-            else:
-                break
-        else:
-            return {"h": float(h_max), "limited_by": f"no failure up to {h_max} s"}
-        if last_ok is None:
-            return {"h": 0.0, "limited_by": "fails at 1 ms already"}
-        lo, hi = last_ok, float(h)
-        while hi - lo > 1e-4 * hi:
-            mid = 0.5 * (lo + hi)
-            if self.sampled(mid, coupling)["ok"]:
-                lo = mid
-            else:
-                hi = mid
+        """Largest communication step up to which the sampled loop passes, every smaller step
+        included: the inner bandwidth and the outer crossover within the tolerance of
+        design and both loops stable (`first_failure`: scan up from 1 ms, bisect the first
+        failing step). Where a curve is not monotonic in h, a later step may pass again;
+        it does not count."""
+        lo, hi = first_failure(lambda h: self.sampled(h, coupling)["ok"], H_SCAN_MIN, h_max)
+        if hi is None:
+            return {"h": float(h_max), "first_failure": None, "limited_by": f"no failure up to {h_max:g} s",
+                    "at_limit": self.sampled(float(h_max), coupling)}
+        if lo is None:
+            return {"h": 0.0, "first_failure": hi, "limited_by": f"fails at {1e3 * H_SCAN_MIN:g} ms already"}
         r = self.sampled(hi, coupling)
         why = []
         if not (r["inner_stable"] and r["outer_stable"]):
@@ -800,7 +850,8 @@ class Analysis:
             why.append("inner bandwidth")
         if not abs(r["outer_crossover"] / self.ideal["crossover"] - 1.0) <= self.config.tolerance:
             why.append("outer crossover")
-        return {"h": lo, "limited_by": " and ".join(why) or "?", "at_limit": self.sampled(lo, coupling)}
+        return {"h": lo, "first_failure": hi, "limited_by": " and ".join(why) or "?",
+                "at_limit": self.sampled(lo, coupling)}
 
     # -- the whole report
     def report(self, sampled: bool = True) -> dict:
@@ -837,9 +888,17 @@ class Analysis:
             doc["sampled"] = rows
             doc["sampled_largest_h"] = {c: self.largest_h(c) for c in ("gauss-seidel", "jacobi")}
         doc["checks"] = {"inner": inner["ok"], "inner_turn": turn["ok"], "outer": outer["ok"],
-                         "zero_dynamics": zd["stable"] and zd_turn["stable"]}
-        doc["ok"] = all(doc["checks"].values())
+                         "zero_dynamics": combine_checks(zd["stable"], zd_turn["stable"])}
+        doc["ok"] = not any(v is False for v in doc["checks"].values())
         return doc
+
+
+def combine_checks(*results):
+    """One verdict of several: False if any fails, True if at least one passes and none
+    fails, None if none applies (None: nothing to check)."""
+    if any(r is False for r in results):
+        return False
+    return True if any(r is True for r in results) else None
 
 
 def _structural_keep(A, B, K, out: int, rel: float = 1e-10) -> list:
@@ -975,14 +1034,10 @@ def report_text(doc: dict) -> str:
          f"    closed loop psi_cmd -> psi_p: poles {_fmt_poles(o['poles'])} (ideal "
          f"{_fmt_poles(o['design_poles'])}), -3 dB bandwidth {o['closed_loop_bandwidth']:.3f} rad/s "
          f"(ideal {o['design_closed_loop_bandwidth']:.3f}), DC gain {o['closed_loop_dc_gain']:.4f}",
-         f"  zero dynamics under NDI (glide)   [{yes(z['stable'])}]: {len(z['modes'])} modes, "
-         f"max real part {z['max_real']:.4f} 1/s",
-         f"    {_fmt_poles(z['modes'], 20)}",
+         _zero_dynamics_text(z),
          f"    structural neutral modes: {z['structural']['count']} zero eigenvalues "
          f"({', '.join(z['structural']['states'])}: position of C, heading, payload spin about its link)",
-         (f"    in the steady turn: max real part {doc['zero_dynamics_turn']['max_real']:.4f} 1/s "
-          f"[{yes(doc['zero_dynamics_turn']['stable'])}]" if not doc["zero_dynamics_turn"].get("error")
-          else "    in the steady turn: no operating point")]
+         _zero_dynamics_text(doc["zero_dynamics_turn"], turn=True)]
     if "sampled" in doc:
         L += ["", "  sampled-data loop (controller at the communication step h, zero-order hold)",
               "       h [s] | Gauss-Seidel: inner bw  crossover   PM   ok | Jacobi: inner bw  crossover   PM   ok"]
@@ -992,7 +1047,10 @@ def report_text(doc: dict) -> str:
                      f"{r['outer_phase_margin_deg']:5.1f}  {'y' if r['ok'] else 'n'}  | {j['inner_bandwidth']:10.3f} "
                      f"{j['outer_crossover']:10.3f} {j['outer_phase_margin_deg']:5.1f}  {'y' if j['ok'] else 'n'}")
         for c, v in doc["sampled_largest_h"].items():
-            L.append(f"    largest h within {tol:g} % of design, {c}: {v['h']:.4f} s (limited by {v['limited_by']})")
+            L.append(f"    largest h within {tol:g} % of design, {c}: " + (
+                f"{v['h']:.4f} s (every smaller h passes, scanning up from {1e3 * H_SCAN_MIN:g} ms; "
+                f"just above it fails: {v['limited_by']})"
+                if v.get("first_failure") is not None and v["h"] > 0 else f"{v['h']:.4f} s ({v['limited_by']})"))
     for r in doc.get("robustness", []):
         ri, ro, rt = r["inner"], r["outer"], r["inner_turn"]
         unst = [p for p in ri["poles"] if p[0] >= 0]
@@ -1008,8 +1066,32 @@ def report_text(doc: dict) -> str:
               "    largest h: " + (f"Gauss-Seidel {lh['gauss-seidel']:.4f} s, Jacobi {lh['jacobi']:.4f} s"
                                   if lh["gauss-seidel"] is not None else "none (the continuous loop already fails)")]
     L.append("")
-    L.append("  checks: " + ", ".join(f"{k} {yes(v)}" for k, v in doc["checks"].items()))
+    L.append("  checks: " + ", ".join(f"{k} {yes(v) if v is not None else 'n/a (no such mode)'}"
+                                      for k, v in doc["checks"].items()))
+    rob = doc.get("robustness", [])
+    failed = sum(1 for r in rob if not r["ok"])
+    L.append(f"  exit status {0 if doc['ok'] else 1}: set by these {len(doc['checks'])} design checks alone"
+             + (f"; the robustness runs are reported, not checked ({failed} of {len(rob)} fail; "
+                f"--mismatch FACTOR checks a mismatched loop)" if rob else ""))
     return "\n".join(L)
+
+
+def _zero_dynamics_text(z: dict, turn: bool = False) -> str:
+    """The zero-dynamics lines of the report; an empty set of modes is no check at all."""
+    n_loop = len(z.get("loop_poles", []))
+    if turn:
+        if z.get("error"):
+            return "    in the steady turn: no operating point"
+        if not z["modes"]:
+            return (f"    in the steady turn: no zero-dynamics mode (every mode but the structural ones is one "
+                    f"of the {n_loop} poles of r_cmd -> r_p, checked with the inner loop)")
+        return (f"    in the steady turn: {len(z['modes'])} modes, max real part {z['max_real']:.4f} 1/s "
+                f"[{'PASS' if z['stable'] else 'FAIL'}]")
+    if not z["modes"]:
+        return (f"  zero dynamics under NDI (glide): no such mode (every mode but the structural ones is one "
+                f"of the {n_loop} poles of r_cmd -> r_p, checked with the inner loop)")
+    return (f"  zero dynamics under NDI (glide)   [{'PASS' if z['stable'] else 'FAIL'}]: {len(z['modes'])} modes, "
+            f"max real part {z['max_real']:.4f} 1/s\n    {_fmt_poles(z['modes'], 20)}")
 
 
 def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
@@ -1135,7 +1217,9 @@ def add_linear_subcommand(subparsers) -> None:
                     "figures with the controller sampled at communication steps h (Gauss-Seidel and "
                     "Jacobi coupling) with the largest h within 10 % of design, and the effect of an "
                     "onboard-model mismatch. Writes DIR/linear.json and Bode and step plots. Exit "
-                    "status 1 when a check (inner, inner in the turn, outer, zero dynamics) fails.")
+                    "status 1 when a design check (inner, inner in the turn, outer, zero dynamics) of "
+                    "the loop analysed fails; the robustness runs are reported, not checked (use "
+                    "--mismatch to check a mismatched loop).")
     p.add_argument("--h", type=positive_float, nargs="+", default=None, metavar="H",
                    help="communication steps to tabulate in s (default "
                         + " ".join(f"{h:g}" for h in DEFAULT_H) + ")")

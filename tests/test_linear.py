@@ -1,4 +1,4 @@
-"""Linear analysis of the NDI closed loop (issue 6).
+"""Linear analysis of the NDI closed loop.
 
 Verifies: the design references against the numbers of shared/notes/reference-data.md
 (the ideal cascade), the python-control loop built on the model code against an
@@ -26,8 +26,9 @@ from parafoil_cosim.models.trim import reduced_jacobian, reduced_rhs, trim
 from parafoil_cosim.models.vehicle import default_vehicle
 from parafoil_cosim.models.controller import NDIConfig
 from parafoil_cosim.orchestration.linear import (HF, Analysis, LinearConfig, add_linear_subcommand,
-                                                 dt_bandwidth, hf_to_ned, ideal_loops, margins,
-                                                 ned_to_hf, plant_system, predicted_step,
+                                                 combine_checks, dt_bandwidth, first_failure, hf_to_ned,
+                                                 ideal_loops, is_stable, margins, minimal, ned_to_hf,
+                                                 plant_system, predicted_step, report_text,
                                                  time_to_fraction)
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -73,6 +74,69 @@ def test_discrete_bandwidth_and_margins_agree_with_python_control_in_the_limit()
     m = margins(L)
     assert m["crossover"] == pytest.approx(ref["crossover"], rel=1e-3)
     assert m["phase_margin_deg"] == pytest.approx(ref["phase_margin_deg"], abs=0.05)
+
+
+def _delayed_integrator(k: float, n_delay: int, h: float):
+    import control
+    den = np.zeros(n_delay + 2)
+    den[0], den[1] = 1.0, -1.0                      # (z - 1) z^n_delay
+    return control.ss(control.tf([k], den, dt=h))
+
+
+@pytest.mark.parametrize("n_delay", [0, 2, 4, 7])
+def test_phase_margin_of_a_delayed_sampled_integrator(n_delay):
+    """L(z) = k z^-n / (z - 1): |L(e^{j w h})| = k / (2 sin(w h / 2)) crosses 1 at
+    w h = 2 asin(k/2), where its phase is -90 deg - w h / 2 - n w h. The margin is 180 deg
+    plus that phase, wrapped to (-180, 180]; negative (with 4 or 7 steps of delay) exactly
+    when the closed loop L / (1 + L) is unstable (one crossover: the Nyquist criterion)."""
+    import control
+    h, theta = 0.1, 0.5
+    L = _delayed_integrator(2.0 * math.sin(theta / 2.0), n_delay, h)
+    m = margins(L)
+    assert m["crossover"] == pytest.approx(theta / h, rel=1e-9)
+    phase = -90.0 - math.degrees(theta / 2.0) - n_delay * math.degrees(theta)
+    pm = 180.0 + phase
+    pm = pm - 360.0 * math.floor((pm + 180.0) / 360.0) if pm <= -180.0 else pm
+    assert -180.0 < m["phase_margin_deg"] <= 180.0
+    assert m["phase_margin_deg"] == pytest.approx(pm, abs=1e-7)
+    assert (m["phase_margin_deg"] > 0) == is_stable(control.feedback(L, 1))
+
+
+def _independent_margin(L):
+    """First downward crossing of |L| = 1 on a dense grid (python-control's own frequency
+    response), interpolated in log-log; phase margin = 180 deg + the phase there, wrapped
+    by the rule of angles: the representative of that angle in (-180, 180]."""
+    import control
+    w_max = math.pi / L.dt if L.isdtime(strict=True) else 1e3
+    w = np.geomspace(1e-3, w_max, 400001)[:-1]
+    g = np.asarray(control.frequency_response(L, w).complex).ravel()
+    lm = np.log(np.abs(g))
+    j = int(np.nonzero((lm[:-1] >= 0.0) & (lm[1:] < 0.0))[0][0])
+    f = lm[j] / (lm[j] - lm[j + 1])
+    wc = math.exp(math.log(w[j]) + f * (math.log(w[j + 1]) - math.log(w[j])))
+    ph = np.unwrap(np.angle(g[j:j + 2]))
+    pm = 180.0 + math.degrees(ph[0] + f * (ph[1] - ph[0]))
+    return wc, (pm + 180.0) % 360.0 - 180.0 if (pm + 180.0) % 360.0 != 0.0 else 180.0
+
+
+def test_phase_margins_in_range_and_equal_to_an_independent_frequency_response(nominal, mismatched):
+    """Continuous and sampled loops of the real analysis, among them one whose unwrapped phase
+    at the crossover is +230 deg (the seed's law, onboard x 0.8: the inner loop is open-loop
+    unstable) and one that lags beyond -180 deg (observer, x 0.8, Jacobi at h = 0.225 s: the
+    heading loop goes unstable): every margin is in (-180, 180] and equals the independent
+    figure; the unstable sampled loop has a negative margin."""
+    loops = [nominal.outer_open_tf(), mismatched[0.8, False].outer_open_tf(),
+             mismatched[1.2, False].outer_open_tf(),
+             minimal(nominal.sampled_loop("heading_error", 0.01, "jacobi", "psi_p")),
+             minimal(mismatched[0.8, True].sampled_loop("heading_error", 0.2254, "jacobi", "psi_p"))]
+    for L in loops:
+        m = margins(L)
+        wc, pm = _independent_margin(L)
+        assert -180.0 < m["phase_margin_deg"] <= 180.0
+        assert m["crossover"] == pytest.approx(wc, rel=1e-4)
+        assert m["phase_margin_deg"] == pytest.approx(pm, abs=0.02)
+    r = mismatched[0.8, True].sampled(0.2254, "jacobi")
+    assert not r["outer_stable"] and r["outer_phase_margin_deg"] < 0.0
 
 
 # ----- the loop is built on the model code ------------------------------------------------
@@ -233,6 +297,34 @@ def test_the_seeds_static_law_tolerates_less_sampling_delay():
     assert 0.008 < jc < 0.016
 
 
+def test_first_failure_ends_the_first_passing_interval_of_a_non_monotonic_curve():
+    """A figure 1 - 0.12 exp(-((h - 0.05)/0.01)^2) with a 10 % band leaves the band on
+    h in 0.05 -+ 0.01 sqrt(ln 1.2) and comes back; everything fails beyond 0.3 s. The end of
+    the first passing interval is 0.05 - 0.01 sqrt(ln 1.2), not a crossing further up."""
+    def passes(h):
+        return abs(0.12 * math.exp(-((h - 0.05) / 0.01) ** 2)) <= 0.10 and h < 0.3
+
+    lo, hi = first_failure(passes, 1e-3, 0.5)
+    assert lo == pytest.approx(0.05 - 0.01 * math.sqrt(math.log(1.2)), rel=2e-4)
+    assert passes(lo) and not passes(hi) and 0.0 < hi - lo <= 1e-4 * hi
+    assert first_failure(lambda h: True, 1e-3, 0.5) == (0.5, None)
+    assert first_failure(lambda h: False, 1e-3, 0.5) == (None, 1e-3)
+
+
+def test_largest_h_is_the_end_of_the_first_passing_interval_of_the_real_curve(mismatched):
+    """Observer, onboard x 0.8, Gauss-Seidel: the inner bandwidth falls with h, rises again and
+    falls (not monotonic). Every h below the reported largest step passes (on a grid of its
+    own, not the scan's) and the step just above fails."""
+    a = mismatched[0.8, True]
+    bw = [a.sampled(h, "gauss-seidel")["inner_bandwidth"] for h in (0.002, 0.074, 0.16, 0.3)]
+    assert bw[0] > bw[1] < bw[2] > bw[3]
+    r = a.largest_h("gauss-seidel")
+    assert 0.0 < r["first_failure"] - r["h"] <= 1e-3 * r["h"]
+    assert not a.sampled(r["first_failure"], "gauss-seidel")["ok"]
+    for h in np.linspace(1e-3, r["h"], 120):
+        assert a.sampled(float(h), "gauss-seidel")["ok"], h
+
+
 @pytest.mark.parametrize("h", [0.01, 0.05])
 def test_sampled_model_predicts_the_nonlinear_sampled_loop(nominal, h):
     """The ZOH-discretised linear loop (Gauss-Seidel) reproduces a nonlinear closed-loop
@@ -322,18 +414,17 @@ def test_mismatch_behaviour_confirmed_by_nonlinear_simulation(mismatched):
 # ----- FMU co-simulation against the linear analysis -------------------------------------------
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    from parafoil_cosim.orchestration.runner import ensure_fmus
-    return ensure_fmus(tmp_path_factory.mktemp("fmus_linear"))
+def fmus(built_fmus):
+    """The folder of the session's FMUs."""
+    return next(iter(built_fmus.values())).parent
 
 
 def _run(fmus, scenario: str, schedule: dict, h: float, t_stop: float, coupling: str | None = None):
     from parafoil_cosim.orchestration.master import run
     from parafoil_cosim.orchestration.scenarios import load_scenario
-    sc = load_scenario(scenario)
-    system = sc.system if coupling is None else replace(sc.system, coupling=coupling)
-    return run(system, backend="fmu", fmus=fmus, parameters=sc.parameters, schedules=schedule,
-               t_stop=t_stop, h=h, progress=False)
+    spec = load_scenario(scenario).with_overrides(step=h, stop=t_stop, coupling=coupling, backend="fmu",
+                                                  fmus=str(fmus))
+    return run(replace(spec, schedules=schedule), progress=False)
 
 
 @pytest.mark.parametrize("coupling, h", [("gauss-seidel", 0.01), ("jacobi", 0.01), ("gauss-seidel", 0.04)])
@@ -413,3 +504,36 @@ def test_cli_exit_status_fails_with_a_mismatched_onboard_model(tmp_path, capsys)
     args = _parse(["linear", "--mismatch", "1.2", "--h", "0.01", "--out", str(tmp_path), "--no-plots"])
     assert args.func(args) == 0
     assert "inner loop r_cmd -> r_p (glide)   [PASS]" in capsys.readouterr().out
+
+
+def test_an_empty_zero_dynamics_set_is_no_check(mismatched):
+    """Observer, onboard x 0.8, in the steady turn: the loop r_cmd -> r_p is of full order, so
+    every mode but the structural neutral ones is one of its poles (their count adds up to
+    the closed loop's order) and no zero-dynamics mode is left. That set is neither a pass
+    nor a failure; the glide's set (with modes) decides the check."""
+    a = mismatched[0.8, True]
+    doc = a.report(sampled=False)
+    zt = doc["zero_dynamics_turn"]
+    assert zt["modes"] == [] and zt["stable"] is None and zt["max_real"] is None
+    assert len(zt["loop_poles"]) + zt["structural"]["count"] == a.ops["turn"].closed.nstates
+    assert doc["zero_dynamics"]["modes"] and doc["checks"]["zero_dynamics"] is True
+    text = report_text(doc)
+    line = next(ln for ln in text.splitlines() if "in the steady turn:" in ln)
+    assert "no zero-dynamics mode" in line and "PASS" not in line and "inf" not in line
+    assert combine_checks(None, None) is None
+    assert combine_checks(None, True) is True and combine_checks(True, False) is False
+
+
+def test_cli_exit_status_is_the_design_checks_and_says_so(tmp_path, capsys):
+    """The seed's law (--omega-d 0): the loop analysed passes its four design checks, so the
+    exit status is 0, while both robustness runs fail (x 0.8 unstable, x 1.2 at 65 % DC
+    gain); the report says that the robustness runs do not set the exit status."""
+    args = _parse(["linear", "--omega-d", "0", "--h", "0.01", "--out", str(tmp_path), "--no-plots"])
+    assert args.func(args) == 0
+    out = capsys.readouterr().out
+    assert "robustness, onboard Cn_da and Cl_da x 0.8   [FAIL]" in out
+    assert "robustness, onboard Cn_da and Cl_da x 1.2   [FAIL]" in out
+    assert ("exit status 0: set by these 4 design checks alone; the robustness runs are reported, not checked "
+            "(2 of 2 fail") in out
+    doc = json.loads((tmp_path / "linear.json").read_text())
+    assert doc["ok"] is True and not any(r["ok"] for r in doc["robustness"])

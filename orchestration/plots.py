@@ -158,6 +158,17 @@ def _mark_off_scale(ax, peaks, lo, hi, color, label, max_text: int = 12):
 STYLE_WORDS = {"-": "solid", "--": "dashed", ":": "dotted"}
 
 
+def _title_lines(title: str, width: int = 160) -> str:
+    """The first line (the run: scenario and overrides) wrapped, never cut; later lines (the
+    description) cut to one line each."""
+    import textwrap
+
+    first, *rest = title.split("\n")
+    lines = textwrap.wrap(first, width) or [""]
+    lines += [r if len(r) <= width else r[:width - 3] + "..." for r in rest]
+    return "\n".join(lines)
+
+
 def plot_flight(results, path: Path, title: str = "") -> Path:
     """One PNG with the key signals of one or more runs [(label, Result), ...]."""
     import matplotlib
@@ -265,5 +276,5 @@ def plot_flight(results, path: Path, title: str = "") -> Path:
     _heading_axis(ax[2])
     ax[0].set_aspect("equal", adjustable="datalim")
     if title:
-        fig.suptitle(title if len(title) < 140 else title[:137] + "...", fontsize=10)
+        fig.suptitle(_title_lines(title), fontsize=10)
     return save_figure(fig, path, dpi=90)

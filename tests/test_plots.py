@@ -232,3 +232,12 @@ def test_the_controllers_start_values_are_not_drawn_as_a_command(tmp_path, figur
     plots.plot_flight([("", res)], tmp_path / "g.png")
     lo, hi = figures[0].axes[2].get_ylim()
     assert lo <= 170.0 and hi >= 180.0 and hi - lo < 30.0
+
+
+def test_a_long_list_of_overrides_is_wrapped_in_the_title_never_cut():
+    from parafoil_cosim.orchestration.plots import _title_lines
+    overrides = ", ".join(f"wind.variable_{i}={i} deg" for i in range(20))
+    text = _title_lines(f"landing with {overrides}\n(scenario: " + "a long description " * 20 + ")")
+    lines = text.split("\n")
+    assert " ".join(lines[:-1]).replace("\n", " ") == f"landing with {overrides}"     # every override kept
+    assert all(len(line) <= 160 for line in lines) and lines[-1].endswith("...")

@@ -17,7 +17,8 @@ import statistics
 import tempfile
 import time
 
-from parafoil_cosim.orchestration.campaign import load_campaign, run_campaign
+from parafoil_cosim.orchestration.campaign import load_campaign
+from parafoil_cosim.orchestration.campaign_run import run_campaign
 from parafoil_cosim.orchestration.runner import ensure_fmus
 
 

@@ -57,7 +57,10 @@ A campaign is a TOML file (built-in ones in `campaigns/`, by name)::
     miss_mean = 58.4
     ...
 
-Values are SI numbers or strings with a unit ("180 deg"), as in scenarios.
+Values are SI numbers or strings with a unit ("180 deg"), as in scenarios. An auxiliary factor
+(no dot) has the unit its definition is written in ("-20 deg": an angle); the edges (reports,
+the command line) show angles in degrees, and the groups of an angle factor are named in
+degrees ("90 deg", also in a requirement's groups).
 
 Runs and seeds. Run ``i`` takes grid cell ``i % n_cells`` (so the first N runs spread over the
 grid) and, for every drawn factor, the generator ``numpy.random.default_rng([seed, i,
@@ -66,44 +69,32 @@ factor's own definition, so any run can be re-run alone (``--only i``) with iden
 and adding a factor does not change the others' draws. Every run's values are generated and
 checked against the variables' declared types and ranges before any run starts.
 
-Execution: a local process pool by default (``concurrent.futures.ProcessPoolExecutor``), or an
-existing Dask cluster (``dask="tcp://..."``, ``"local"`` for a LocalCluster) through the same
-``concurrent.futures`` interface (``Client.get_executor(pure=False)``). Each finished run is
-written at once to ``DIR/campaign.sqlite`` (schema below), so an interrupted campaign loses
-only the runs in flight and ``resume=True`` runs the missing ones. A run that raises (an FMU
-error, a metric that raises) is recorded as failed with its message; the campaign goes on. A
-run whose worker process dies (a crash inside an FMU) is re-run alone once, then recorded as
-failed. Ctrl-C stops the pool's workers at once; the runs in flight are then missing, not
-failed. Workers keep their extracted FMUs per process (the master's FMUUnit cache) and record
-every communication step (the scenario's output_interval is not used: the metrics need every
-step); traces are decimated to every ``trace_every``-th row.
+Expressions ([derived]): arithmetic, comparisons, 'a if c else b' and a few functions of the
+values above, bounded in size and in what they compute (see `campaign_expr`).
 
-SQLite schema (``DIR/campaign.sqlite``)::
+Limits: at most MAX_RUNS runs (every run's values are generated and checked before anything
+runs); a campaign runs one scenario (not one with variants).
 
-    campaign(key TEXT PRIMARY KEY, value TEXT)         -- name, definition hash, file text, ...
-    runs(run_index INTEGER PRIMARY KEY, grp TEXT, status TEXT ('ok' | 'failed'), error TEXT,
-         stop_reason TEXT, sim_time_s REAL, wall_time_s REAL, worker TEXT, finished_at TEXT,
-         params_json TEXT, metrics_json TEXT)
-    params(run_index INTEGER, name TEXT, value, PRIMARY KEY (run_index, name))   -- the factors
-    metrics(run_index INTEGER, name TEXT, value REAL, PRIMARY KEY (run_index, name))  -- SI, NULL = n/a
+The modules of a campaign, by concern:
+
+* ``campaign`` (this one): the file format and its checks, `Campaign` (every run's values)
+  and `RunPlan` (what a worker needs to fly a run);
+* ``campaign_expr``: the evaluator of the [derived] expressions;
+* ``campaign_store``: the results database ``DIR/campaign.sqlite``;
+* ``campaign_run``: execution (in this process, a local process pool or Dask, through
+  ``concurrent.futures``), resume, re-running one run;
+* ``campaign_report``: the report (tables, verdicts, plots, summary.json, report.txt);
+* ``cli``: the ``campaign`` command (arguments and printing).
 """
 
 from __future__ import annotations
 
-import ast
-import concurrent.futures as cf
 import dataclasses
-import datetime as _dt
 import hashlib
 import itertools
 import json
 import math
-import multiprocessing
-import os
-import socket
-import sqlite3
-import sys
-import time
+import re
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,19 +103,19 @@ import numpy as np
 
 from ..models.errors import ModelInputError
 from . import metrics as _metrics
+from .campaign_expr import CONSTANTS, FUNCTIONS, RESERVED, Expression, ExpressionError, compile_expression
 from .files import builtin_names, read_toml, resolve
-from .runspec import RunSpec, RunSpecError, System, check_setting, file_value, parse_value, settable
+from .runspec import UNITS, RunSpec, RunSpecError, System, check_setting, file_value, parse_value, settable
 from .scenarios import load_scenario
 
 
 CAMPAIGNS_DIR = Path(__file__).parent / "campaigns"
-DB_NAME = "campaign.sqlite"
 DISTRIBUTIONS = ("uniform", "normal", "choice", "integer")
 STATISTICS = ("mean", "sd", "min", "max", "median", "abs_mean", "abs_max", "pNN (0-100, e.g. p95)")
 BACKENDS = ("fmu", "direct")
 TRACE_MODES = ("none", "failed", "all")
-EXIT_REQUIREMENT_FAILED = 1
-EXIT_INTERRUPTED = 130
+MAX_RUNS = 100_000
+INT64 = (-2 ** 63, 2 ** 63 - 1)
 
 
 class CampaignError(RunSpecError):
@@ -185,7 +176,7 @@ class Campaign:
     fixed: dict[str, object]                   # "inst.var" -> value
     grid: list[tuple[str, list]]
     draws: list[tuple[str, Distribution]]
-    derived: list[tuple[str, str, ast.Expression]]
+    derived: list[tuple[str, str, Expression]]
     group_by: str | None
     builtin_metrics: list[str]
     custom_metrics: list[str]
@@ -196,6 +187,7 @@ class Campaign:
     heading_groups: tuple[str, ...] | None = None
     reference: dict | None = None
     doc: dict = field(default_factory=dict)
+    aux_units: dict[str, str] = field(default_factory=dict)   # auxiliary factor -> SI unit its definition used
 
     # ----- the runs -----
     @property
@@ -226,12 +218,11 @@ class Campaign:
         if self.derived:
             ns = self.flat_parameters(out)
             ns["index"], ns["replicate"] = index, index // self.n_cells
-            for name, text, tree in self.derived:
+            for name, _, expr in self.derived:
                 try:
-                    value = _eval(tree.body, ns)
-                except Exception as exc:  # noqa: BLE001
-                    raise CampaignError(f"campaign {self.name}: run {index}: [derived] {name} = {text!r} "
-                                        f"failed: {type(exc).__name__}: {exc}") from None
+                    value = expr.evaluate(ns, f"campaign {self.name}: run {index}: [derived] {name}")
+                except ExpressionError as exc:
+                    raise CampaignError(str(exc)) from None
                 out[name] = value
                 ns[name] = value
         for name, value in out.items():     # check and coerce (ints to floats for Real variables)
@@ -246,17 +237,36 @@ class Campaign:
         """Every variable's effective value by "inst.var" (start, scenario, fixed, factors)."""
         return _flat_parameters(self.system, self.scenario.parameters, self.fixed, factors)
 
+    def unit_of(self, name: str) -> str:
+        """The SI unit of a factor or variable ("rad", "m", ...; "" if none or not known): the
+        variable's declared unit, or the unit an auxiliary factor's definition was written in."""
+        if "." in name:
+            inst, _, var = name.partition(".")
+            try:
+                return self.system.var(inst, var).unit or ""
+            except RunSpecError:           # not a variable of the system
+                return ""
+        return self.aux_units.get(name, "")
+
+    def label(self, value) -> str:
+        """A value of the group_by factor as a group's name (angles in degrees)."""
+        return _label(value, self.unit_of(self.group_by) if self.group_by else "")
+
     def group_of(self, factors: dict) -> str:
         if self.group_by is None:
             return "all"
         if self.group_by in factors:
-            return _label(factors[self.group_by])
-        return _label(self.flat_parameters(factors)[self.group_by])
+            return self.label(factors[self.group_by])
+        return self.label(self.flat_parameters(factors)[self.group_by])
+
+    def all_factors(self, n: int) -> list[dict[str, object]]:
+        """The values of runs 0 .. n-1, each generated and checked (raises CampaignError)."""
+        check_runs(n, "runs")
+        return [self.factors(i) for i in range(n)]
 
     def validate_runs(self, n: int):
         """Generate and check every run's values before anything runs (raises CampaignError)."""
-        for i in range(n):
-            self.factors(i)
+        self.all_factors(n)
 
     def plan(self, fmu_dir: str | None = None, backend: str | None = None,
              traces: str | tuple[int, ...] | None = None) -> "RunPlan":
@@ -289,10 +299,21 @@ def _unravel(k: int, sizes: list[int]) -> list[int]:
     return out[::-1]
 
 
-def _label(v) -> str:
+def _label(v, unit: str = "") -> str:
+    if unit in ("rad", "rad/s") and isinstance(v, (int, float)) and not isinstance(v, bool):
+        x, u = _metrics.in_display_unit(float(v), unit)
+        return f"{x:.6g} {u}"
     if isinstance(v, float) and v.is_integer():
         return str(int(v))
     return str(v)
+
+
+def check_runs(n, what: str = "--runs") -> int:
+    """A number of runs: an integer within [1, MAX_RUNS]; CampaignError else."""
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_RUNS:
+        raise CampaignError(f"{what} = {n!r} must be an integer within [1, {MAX_RUNS}] (every run's values are "
+                            f"generated and checked before anything runs)")
+    return n
 
 
 def _flat_parameters(system: System, scen_params: dict, fixed: dict, factors: dict) -> dict[str, object]:
@@ -307,113 +328,6 @@ def _flat_parameters(system: System, scen_params: dict, fixed: dict, factors: di
     flat.update(fixed)
     flat.update(factors)
     return flat
-
-
-# ----- expressions ------------------------------------------------------------------------------
-
-def _wrap(a):
-    return math.remainder(a, math.tau)
-
-
-_FUNCS = {"sin": math.sin, "cos": math.cos, "tan": math.tan, "asin": math.asin, "acos": math.acos,
-          "atan": math.atan, "atan2": math.atan2, "sqrt": math.sqrt, "hypot": math.hypot, "exp": math.exp,
-          "log": math.log, "abs": abs, "min": min, "max": max, "radians": math.radians,
-          "degrees": math.degrees, "floor": math.floor, "ceil": math.ceil, "round": round, "wrap": _wrap}
-_CONSTS = {"pi": math.pi, "tau": math.tau}
-_BINOPS = {ast.Add: lambda a, b: a + b, ast.Sub: lambda a, b: a - b, ast.Mult: lambda a, b: a * b,
-           ast.Div: lambda a, b: a / b, ast.Pow: lambda a, b: a ** b, ast.Mod: lambda a, b: a % b,
-           ast.FloorDiv: lambda a, b: a // b}
-_CMPOPS = {ast.Lt: lambda a, b: a < b, ast.LtE: lambda a, b: a <= b, ast.Gt: lambda a, b: a > b,
-           ast.GtE: lambda a, b: a >= b, ast.Eq: lambda a, b: a == b, ast.NotEq: lambda a, b: a != b}
-
-
-def _dotted(node) -> str | None:
-    if isinstance(node, ast.Name):
-        return node.id
-    if isinstance(node, ast.Attribute):
-        base = _dotted(node.value)
-        return None if base is None else f"{base}.{node.attr}"
-    return None
-
-
-def _compile(text, where: str, known: set[str]) -> ast.Expression:
-    """Parse an expression and check it uses only arithmetic, the functions and known names."""
-    if not isinstance(text, str):
-        raise CampaignError(f"{where} = {text!r} must be an expression in a string")
-    try:
-        tree = ast.parse(text, mode="eval")
-    except SyntaxError as exc:
-        raise CampaignError(f"{where} = {text!r} is not a valid expression: {exc.msg}") from None
-
-    def check(node):
-        if isinstance(node, (ast.Name, ast.Attribute)):
-            name = _dotted(node)
-            if name is None or (name not in known and name not in _CONSTS):
-                raise CampaignError(f"{where} = {text!r}: unknown name {name!r}; use factors defined above, "
-                                    f"instance.variable names, index, replicate, pi")
-            return
-        if isinstance(node, ast.Call):
-            fname = node.func.id if isinstance(node.func, ast.Name) else None
-            if fname not in _FUNCS or node.keywords:
-                raise CampaignError(f"{where} = {text!r}: {ast.unparse(node.func)!r} is not an allowed "
-                                    f"function; allowed: {', '.join(_FUNCS)}")
-            for a in node.args:
-                check(a)
-            return
-        if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-            check(node.left), check(node.right)
-            return
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd, ast.Not)):
-            check(node.operand)
-            return
-        if isinstance(node, ast.Compare) and all(type(o) in _CMPOPS for o in node.ops):
-            check(node.left)
-            for c in node.comparators:
-                check(c)
-            return
-        if isinstance(node, ast.BoolOp):
-            for v in node.values:
-                check(v)
-            return
-        if isinstance(node, ast.IfExp):
-            check(node.test), check(node.body), check(node.orelse)
-            return
-        if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool)):
-            return
-        raise CampaignError(f"{where} = {text!r}: {type(node).__name__} is not allowed in an expression "
-                            f"(arithmetic, comparisons, 'a if c else b' and function calls only)")
-
-    check(tree.body)
-    return tree
-
-
-def _eval(node, ns):
-    if isinstance(node, ast.Constant):
-        return node.value
-    if isinstance(node, (ast.Name, ast.Attribute)):
-        name = _dotted(node)
-        return ns[name] if name in ns else _CONSTS[name]
-    if isinstance(node, ast.BinOp):
-        return _BINOPS[type(node.op)](_eval(node.left, ns), _eval(node.right, ns))
-    if isinstance(node, ast.UnaryOp):
-        v = _eval(node.operand, ns)
-        return -v if isinstance(node.op, ast.USub) else (+v if isinstance(node.op, ast.UAdd) else not v)
-    if isinstance(node, ast.Call):
-        return _FUNCS[node.func.id](*[_eval(a, ns) for a in node.args])
-    if isinstance(node, ast.Compare):
-        left = _eval(node.left, ns)
-        for op, c in zip(node.ops, node.comparators):
-            right = _eval(c, ns)
-            if not _CMPOPS[type(op)](left, right):
-                return False
-            left = right
-        return True
-    if isinstance(node, ast.BoolOp):
-        vals = (_eval(v, ns) for v in node.values)
-        return all(vals) if isinstance(node.op, ast.And) else any(vals)
-    if isinstance(node, ast.IfExp):
-        return _eval(node.body, ns) if _eval(node.test, ns) else _eval(node.orelse, ns)
-    raise CampaignError(f"cannot evaluate {ast.unparse(node)}")  # pragma: no cover - _compile checked
 
 
 # ----- loading -----------------------------------------------------------------------------------
@@ -462,7 +376,10 @@ def campaign_from_dict(doc: dict, source: str = "<dict>", base_dir: Path | None 
 
 def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campaign:
     base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
-    name = str(doc.get("name", Path(source).stem))
+    name = doc.get("name", Path(source).stem)
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise CampaignError(f"campaign {source}: name = {name!r} must be a name of 1-100 letters, digits, '-', "
+                            f"'_', '.', ' ' (it names the default output folder out/<name>)")
     where = f"campaign {name}"
     for key in doc:
         if key not in _KNOWN_KEYS:
@@ -470,24 +387,35 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
 
     # base scenario and its overrides
     sref = doc.get("scenario")
-    if not isinstance(sref, str) or not sref:
+    if not isinstance(sref, str) or not sref.strip() or "\x00" in sref:
         raise CampaignError(f"{where}: scenario = {sref!r} must name a built-in scenario or a scenario file")
     sp = base_dir / sref
     scenario = load_scenario(str(sp) if (sp.suffix == ".toml" and sp.exists()) else sref)
+    if scenario.variants:
+        raise CampaignError(f"{where}: scenario = {sref!r} has {len(scenario.variants)} variants; a campaign runs "
+                            f"one scenario: put the variants' settings in [grid] instead")
     try:
         scenario = scenario.with_overrides(step=doc.get("step"), stop=doc.get("stop_time"), origin=where)
     except RunSpecError as exc:
         raise CampaignError(exc.problems) from None
     system = scenario.system
-    runs = _int(doc, "runs", where, None, 1) if "runs" in doc else None
+    runs = check_runs(doc["runs"], f"{where}: runs") if "runs" in doc else None
     seed = _int(doc, "seed", where, 0, 0)
     backend = doc.get("backend", "fmu")
     if backend not in BACKENDS:
         raise CampaignError(f"{where}: backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
 
+    aux_units: dict[str, str] = {}
+
     def value_for(key, raw, what):
         if "." not in key:
-            return parse_value(raw, what)
+            value = parse_value(raw, what)
+            if isinstance(value, int) and not isinstance(value, bool) and not INT64[0] <= value <= INT64[1]:
+                raise CampaignError(f"{what} = {raw!r} is beyond the 64-bit integers allowed")
+            unit = _unit_written(raw)
+            if unit and isinstance(value, float):
+                aux_units.setdefault(key, unit)
+            return value
         return check_setting(system, key, file_value(system, key, raw, base_dir), what.removesuffix(f" {key}"))
 
     def section(key):
@@ -505,8 +433,8 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
             raise CampaignError(f"{where}: {key!r} is given in both [{seen[key]}] and [{sec}]")
         if "." in key:
             settable(system, key, f"{where}: [{sec}]")
-        elif sec in ("parameters",) or not key.isidentifier() or key in _FUNCS or key in _CONSTS \
-                or key in ("index", "replicate"):
+        elif sec in ("parameters",) or not key.isidentifier() or key in FUNCTIONS or key in CONSTANTS \
+                or key in RESERVED:
             raise CampaignError(f"{where}: [{sec}] {key!r} is neither instance.variable nor a valid "
                                 f"auxiliary name (an identifier, not a function or constant name)")
         seen[key] = sec
@@ -527,22 +455,29 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
     for key, spec in section("draw").items():
         declare(key, "draw")
         draws.append((key, _distribution(spec, key, f"{where}: [draw] {key}", value_for)))
+        if "." not in key:        # an auxiliary's unit: the one its bounds or mean are written in
+            unit = next((u for u in map(_unit_written, (spec.get(k) for k in ("low", "high", "mean", "sd"))) if u), "")
+            if unit and draws[-1][1].kind in ("uniform", "normal"):
+                aux_units.setdefault(key, unit)
 
-    known = set(_flat_parameters(system, scenario.parameters, {}, {})) | {"index", "replicate"}
+    known = set(_flat_parameters(system, scenario.parameters, {}, {})) | set(RESERVED)
     known |= {k for k in seen if "." not in k}
     derived = []
     for key, text in section("derived").items():
         declare(key, "derived")
-        tree = _compile(text, f"{where}: [derived] {key}", known - {k for k in seen if seen[k] == "derived"}
-                        | {n for n, _, _ in derived})
-        derived.append((key, text, tree))
+        try:
+            expr = compile_expression(text, f"{where}: [derived] {key}",
+                                      known - {k for k in seen if seen[k] == "derived"} | {n for n, _, _ in derived})
+        except ExpressionError as exc:
+            raise CampaignError(str(exc)) from None
+        derived.append((key, text, expr))
 
     n_cells = math.prod(len(v) for _, v in grid) if grid else 1
     if runs is None:
-        runs = n_cells
+        runs = check_runs(n_cells, f"{where}: runs (default: the {n_cells} grid cells)")
     group_by = doc.get("group_by")
     if group_by is not None:
-        if not isinstance(group_by, str) or group_by in ("index", "replicate") or (
+        if not isinstance(group_by, str) or group_by in RESERVED or (
                 group_by not in seen and group_by not in known):
             raise CampaignError(f"{where}: group_by = {group_by!r} must name a factor or an instance.variable; "
                                 f"factors: {', '.join(seen) or 'none'}")
@@ -568,8 +503,16 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
         if needed not in builtin:
             builtin.append(needed)
 
-    requirements = [_requirement(r, i, where, builtin, custom, grid, group_by)
-                    for i, r in enumerate(doc.get("requirements", []))]
+    reqs = doc.get("requirements", [])
+    if not isinstance(reqs, list):
+        raise CampaignError(f"{where}: requirements = {reqs!r} must be a list of tables ([[requirements]])")
+
+    def label(v):
+        return _label(v, (system.var(*group_by.split(".", 1)).unit or "") if group_by and "." in group_by
+                      else aux_units.get(group_by, ""))
+
+    requirements = [_requirement(r, i, where, builtin, custom, grid, group_by, label)
+                    for i, r in enumerate(reqs)]
 
     traces = doc.get("traces", "failed")
     if isinstance(traces, list):
@@ -595,7 +538,17 @@ def _campaign_from_dict(doc: dict, source: str, base_dir: Path | None) -> Campai
                     draws=draws, derived=derived, group_by=group_by, builtin_metrics=builtin,
                     custom_metrics=custom, requirements=requirements, traces=traces, trace_every=trace_every,
                     heading_tolerance=tol, heading_groups=tuple(hg) if hg is not None else None,
-                    reference=reference, doc=dict(doc))
+                    reference=reference, doc=dict(doc), aux_units=aux_units)
+
+
+_NAME = re.compile(r"[A-Za-z0-9_.\- ]{1,100}")
+_UNIT_AT_END = re.compile(r"[0-9.]\s*([A-Za-z][A-Za-z0-9/]*)\s*$")
+
+
+def _unit_written(raw) -> str:
+    """The SI unit of the unit a text value names ('10 deg' -> 'rad'), '' if none."""
+    m = _UNIT_AT_END.search(raw) if isinstance(raw, str) else None
+    return UNITS[m.group(1)][1] if m and m.group(1) in UNITS else ""
 
 
 def _distribution(spec, key, where, value_for) -> Distribution:
@@ -623,15 +576,15 @@ def _distribution(spec, key, where, value_for) -> Distribution:
             w = spec["weights"]
             if (not isinstance(w, list) or len(w) != len(vals)
                     or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x >= 0 for x in w)
-                    or sum(w) <= 0):
+                    or not 0 < sum(w) < math.inf):
                 raise CampaignError(f"{where}: weights = {w!r} must be {len(vals)} numbers >= 0, not all zero")
             args["weights"] = [x / sum(w) for x in w]
         return Distribution(kind, args)
     if kind == "integer":
         for k in ("low", "high"):
             v = spec[k]
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise CampaignError(f"{where}: {k} = {v!r} must be an integer")
+            if isinstance(v, bool) or not isinstance(v, int) or not INT64[0] <= v <= INT64[1]:
+                raise CampaignError(f"{where}: {k} = {v!r} must be a 64-bit integer")
             args[k] = v
     else:
         for k in need | (opt & keys):
@@ -644,6 +597,9 @@ def _distribution(spec, key, where, value_for) -> Distribution:
         lo, hi = args["low"], args["high"]
     if not lo <= hi:
         raise CampaignError(f"{where}: low = {spec.get('low')!r} must not exceed high = {spec.get('high')!r}")
+    if kind == "uniform" and not math.isfinite(hi - lo):
+        raise CampaignError(f"{where}: high - low = {spec.get('high')!r} - {spec.get('low')!r} must be a finite "
+                            f"number")
     if "." in key:   # the bounds a draw can reach must be allowed values of the variable
         for k in ("low", "high"):
             if k in args:
@@ -651,7 +607,7 @@ def _distribution(spec, key, where, value_for) -> Distribution:
     return Distribution(kind, args)
 
 
-def _requirement(r, i, where, builtin, custom, grid, group_by) -> Requirement:
+def _requirement(r, i, where, builtin, custom, grid, group_by, label) -> Requirement:
     w = f"{where}: requirement {i + 1}"
     if not isinstance(r, dict):
         raise CampaignError(f"{w} must be a table ([[requirements]])")
@@ -664,8 +620,8 @@ def _requirement(r, i, where, builtin, custom, grid, group_by) -> Requirement:
         labels = None
         for n, values in grid:
             if n == group_by:
-                labels = {_label(v) for v in values}
-        groups = tuple(_label(g) for g in groups)
+                labels = {label(v) for v in values}
+        groups = tuple(label(parse_value(g, f"{w}: groups")) for g in groups)
         if labels is not None and set(groups) - labels:
             raise CampaignError(f"{w}: groups {sorted(set(groups) - labels)} are not values of "
                                 f"{group_by}; allowed: {', '.join(sorted(labels))}")
@@ -750,7 +706,7 @@ def _reference(ref, where) -> dict | None:
 
 
 # ==============================================================================================
-# One run (in a worker process, a Dask worker, or here)
+# What a worker flies
 # ==============================================================================================
 
 @dataclass
@@ -775,562 +731,3 @@ class RunPlan:
         if isinstance(self.traces, tuple):
             return index in self.traces or failed
         return self.traces == "all" or (self.traces == "failed" and failed)
-
-
-_WORKER_METRICS: dict[str, object] = {}        # per process: dotted name -> function
-
-
-def execute_run(plan: RunPlan, index: int, factors: dict) -> dict:
-    """Fly run `index` with its factor values; never raises: failures come back as records."""
-    from .master import CoSimError, run
-    if _STARTED is not None:
-        _STARTED.put(index)
-    t0 = time.perf_counter()
-    rec = {"index": index, "status": "ok", "error": None, "metrics": {}, "stop_reason": None,
-           "sim_time_s": None, "worker": f"{socket.gethostname()}:{os.getpid()}", "trace": None}
-    res = None
-    try:
-        spec = plan.spec_for(index, factors)
-        flat = _flat_parameters(plan.spec.system, plan.spec.parameters, plan.fixed, factors)
-        customs = []
-        for ref in plan.custom_metrics:
-            if ref not in _WORKER_METRICS:
-                _WORKER_METRICS[ref] = _metrics.resolve(ref, plan.search_dir)
-            customs.append((ref, _WORKER_METRICS[ref]))
-        res = run(spec, progress=False)
-        rec["stop_reason"], rec["sim_time_s"] = res.stop_reason, res.final_time
-        rec["metrics"] = _metrics.compute(res, flat, list(plan.builtin_metrics), customs)
-    except CoSimError as exc:
-        rec["status"], rec["error"] = "failed", str(exc)
-        rec["stop_reason"] = "error"
-        if res is None and exc.partial is not None:
-            res = exc.partial
-            rec["sim_time_s"] = res.final_time
-    except Exception as exc:  # noqa: BLE001 - every failure is recorded, the campaign goes on
-        rec["status"], rec["error"] = "failed", f"{type(exc).__name__}: {exc}"
-        rec["stop_reason"] = rec["stop_reason"] or "error"
-    if res is not None and len(res.time) and plan.wants_trace(index, rec["status"] != "ok"):
-        n = len(res.time)
-        keep = list(range(0, n, plan.trace_every))
-        if keep[-1] != n - 1:
-            keep.append(n - 1)
-        rec["trace"] = (list(res.columns), res.time[keep].copy(), res.data[keep].copy())
-    rec["wall_time_s"] = time.perf_counter() - t0
-    return rec
-
-
-# ==============================================================================================
-# Results database
-# ==============================================================================================
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS campaign (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS runs (
-    run_index INTEGER PRIMARY KEY,
-    grp TEXT,
-    status TEXT NOT NULL CHECK (status IN ('ok', 'failed')),
-    error TEXT,
-    stop_reason TEXT,
-    sim_time_s REAL,
-    wall_time_s REAL,
-    worker TEXT,
-    finished_at TEXT,
-    params_json TEXT NOT NULL,
-    metrics_json TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS params (
-    run_index INTEGER NOT NULL REFERENCES runs (run_index),
-    name TEXT NOT NULL,
-    value,
-    PRIMARY KEY (run_index, name)
-);
-CREATE TABLE IF NOT EXISTS metrics (
-    run_index INTEGER NOT NULL REFERENCES runs (run_index),
-    name TEXT NOT NULL,
-    value REAL,
-    PRIMARY KEY (run_index, name)
-);
-"""
-
-
-def _nan_to_none(v):
-    return None if isinstance(v, float) and math.isnan(v) else v
-
-
-class Store:
-    """The campaign's SQLite file; one transaction per finished run (only this process writes)."""
-
-    def __init__(self, path: Path):
-        self.path = Path(path)
-        self.conn = sqlite3.connect(str(self.path))
-        self.conn.execute("PRAGMA journal_mode=WAL")
-        self.conn.execute("PRAGMA synchronous=NORMAL")
-        self.conn.executescript(_SCHEMA)
-
-    def close(self):
-        self.conn.close()
-
-    def meta(self) -> dict[str, str]:
-        return dict(self.conn.execute("SELECT key, value FROM campaign"))
-
-    def set_meta(self, values: dict[str, object]):
-        with self.conn:
-            self.conn.executemany("INSERT OR REPLACE INTO campaign (key, value) VALUES (?, ?)",
-                                  [(k, str(v)) for k, v in values.items()])
-
-    def done(self) -> set[int]:
-        return {r[0] for r in self.conn.execute("SELECT run_index FROM runs")}
-
-    def record(self, rec: dict, group: str, factors: dict):
-        metrics = {k: _nan_to_none(v) for k, v in rec["metrics"].items()}
-        now = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        i = rec["index"]
-        with self.conn:
-            self.conn.execute("DELETE FROM params WHERE run_index = ?", (i,))
-            self.conn.execute("DELETE FROM metrics WHERE run_index = ?", (i,))
-            self.conn.execute(
-                "INSERT OR REPLACE INTO runs (run_index, grp, status, error, stop_reason, sim_time_s, wall_time_s, "
-                "worker, finished_at, params_json, metrics_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (i, group, rec["status"], rec["error"], rec["stop_reason"], rec["sim_time_s"], rec["wall_time_s"],
-                 rec["worker"], now, json.dumps(factors), json.dumps(metrics)))
-            self.conn.executemany("INSERT INTO params (run_index, name, value) VALUES (?, ?, ?)",
-                                  [(i, k, v) for k, v in factors.items()])
-            self.conn.executemany("INSERT INTO metrics (run_index, name, value) VALUES (?, ?, ?)",
-                                  [(i, k, v) for k, v in metrics.items()])
-
-    def rows(self, limit: int | None = None) -> list[dict]:
-        """Every recorded run, by index; metrics NaN where not applicable."""
-        q = ("SELECT run_index, grp, status, error, stop_reason, sim_time_s, wall_time_s, worker, params_json, "
-             "metrics_json FROM runs ORDER BY run_index")
-        out = []
-        for r in self.conn.execute(q):
-            if limit is not None and r[0] >= limit:
-                break
-            m = {k: (math.nan if v is None else float(v)) for k, v in json.loads(r[9]).items()}
-            out.append({"index": r[0], "group": r[1], "status": r[2], "error": r[3], "stop_reason": r[4],
-                        "sim_time_s": r[5], "wall_time_s": r[6], "worker": r[7], "params": json.loads(r[8]),
-                        "metrics": m})
-        return out
-
-
-# ==============================================================================================
-# The campaign run
-# ==============================================================================================
-
-@dataclass
-class Outcome:
-    summary: dict
-    report: str
-    exit_status: int
-    interrupted: bool = False
-    ran: int = 0
-
-
-def _write_trace(out_dir: Path, rec: dict):
-    cols, t, data = rec["trace"]
-    d = out_dir / "traces"
-    d.mkdir(exist_ok=True)
-    table = np.column_stack([t, data]) if len(t) else np.empty((0, 1 + len(cols)))
-    np.savetxt(d / f"run_{rec['index']:05d}.csv", table, delimiter=",", header=",".join(["time"] + cols),
-               comments="", fmt="%.10g")
-
-
-def _open_store(campaign: Campaign, out_dir: Path, backend: str, resume: bool) -> Store:
-    from .files import source_hash
-    out_dir.mkdir(parents=True, exist_ok=True)
-    store = Store(out_dir / DB_NAME)
-    meta, done = store.meta(), store.done()
-    dhash = campaign.definition_hash(backend)
-    if meta and meta.get("definition_hash") != dhash:
-        if resume or done:
-            store.close()
-            raise CampaignError(
-                f"{out_dir / DB_NAME} holds campaign {meta.get('name')!r} (definition {meta.get('definition_hash')}), "
-                f"not this definition of {campaign.name!r} ({dhash}, backend {backend}); its runs would not "
-                f"match: use another --out folder")
-    if done and not resume:
-        store.close()
-        raise CampaignError(f"{out_dir / DB_NAME} already holds {len(done)} run(s) of this campaign: "
-                            f"use --resume to run the missing ones, or another --out folder")
-    src = source_hash()[:12]
-    if done and meta.get("model_source_hash") not in (None, src):
-        print(f"campaign {campaign.name}: warning: the models changed since the recorded runs "
-              f"({meta['model_source_hash']} -> {src}); resumed runs use the new models", file=sys.stderr)
-    if not done:                         # a new database, or one whose campaign never finished a run
-        store.set_meta({"name": campaign.name, "definition_hash": dhash, "source": campaign.source,
-                        "seed": campaign.seed, "backend": backend, "model_source_hash": src,
-                        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                        "campaign_toml": campaign.doc.get("__text__", json.dumps(
-                            {k: v for k, v in campaign.doc.items() if k != "__text__"}, default=str))})
-    return store
-
-
-_STARTED_CTX = multiprocessing.get_context()
-_STARTED = None        # in a pool worker: the queue that learns which runs started
-
-
-def _pool_worker_init(started):
-    """Pool workers leave Ctrl-C to the campaign process, which stops them (see _shutdown), and
-    report each run they start (to find the run that was in flight when a worker died)."""
-    import signal
-    global _STARTED
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _STARTED = started
-
-
-def _make_executor(workers: int, dask, started=None):
-    """(executor, closer): a process pool, or the concurrent.futures face of a Dask client."""
-    if dask is None:
-        return cf.ProcessPoolExecutor(max_workers=workers, mp_context=_STARTED_CTX, initializer=_pool_worker_init,
-                                      initargs=(started,)), None
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:  # pragma: no cover
-        raise CampaignError("--dask needs the 'distributed' package (pip install distributed)") from None
-    closers = []
-    if isinstance(dask, Client):
-        client = dask
-    elif dask == "local":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-        client = Client(cluster)
-        closers += [client.close, cluster.close]
-    else:
-        try:
-            client = Client(str(dask), timeout="10s")
-        except OSError as exc:
-            raise CampaignError(f"--dask {dask}: cannot reach a Dask scheduler there: {exc}") from None
-        closers.append(client.close)
-
-    def close():
-        for c in closers:
-            try:
-                c()
-            except Exception:  # noqa: BLE001
-                pass
-    # pure=False: runs with equal arguments must never be merged into one task
-    return client.get_executor(pure=False), close
-
-
-def _progress(total: int, enabled: bool | None, name: str):
-    if enabled is None:
-        enabled = sys.stderr.isatty()
-    if not enabled or total == 0:
-        return None
-    from tqdm import tqdm
-    return tqdm(total=total, unit="run", desc=name, dynamic_ncols=True, mininterval=0.5)
-
-
-def run_campaign(campaign: Campaign, out_dir: str | Path, *, workers: int | None = None, dask=None,
-                 resume: bool = False, runs: int | None = None, backend: str | None = None,
-                 fmu_dir: str | Path | None = None, progress: bool | None = None, plots: bool = True,
-                 traces=None) -> Outcome:
-    """Run the campaign's missing runs into out_dir, then write its report.
-
-    workers: processes of the local pool (default: the CPU count); 0 runs in this process.
-    dask: None, "local" (a LocalCluster of `workers` processes), a scheduler address or a
-    distributed.Client. runs: only the first N runs (default: the campaign's `runs`).
-    """
-    out_dir = Path(out_dir)
-    backend = backend or campaign.backend
-    if backend not in BACKENDS:
-        raise CampaignError(f"backend = {backend!r}; allowed: {', '.join(BACKENDS)}")
-    n = campaign.runs if runs is None else runs
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise CampaignError(f"--runs {n!r} must be a positive integer")
-    if workers is None:
-        workers = os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 0:
-        raise CampaignError(f"--workers {workers!r} must be an integer >= 0 (0: in this process)")
-    campaign.validate_runs(n)
-    store = _open_store(campaign, out_dir, backend, resume)
-    try:
-        todo = [i for i in range(n) if i not in store.done()]
-        factors = {i: campaign.factors(i) for i in todo}
-        fdir = None
-        if backend == "fmu" and todo:
-            from .runner import default_fmu_dir, ensure_fmus
-            d = Path(fmu_dir) if fmu_dir else default_fmu_dir()
-            ensure_fmus(d, sorted(set(campaign.system.components.values())))   # build once, here
-            # the same machine (a pool, a LocalCluster) shares this folder; remote Dask workers use
-            # their own per-version cache unless --fmus names a (shared) folder
-            fdir = str(d.resolve()) if (dask is None or dask == "local" or fmu_dir) else None
-        plan = campaign.plan(fdir, backend, traces)
-        interrupted = False
-        t_start = time.perf_counter()
-        ui = {"bar": None}                  # the progress bar, made once the workers exist
-        counts = {"ok": 0, "failed": 0}
-
-        def make_bar():
-            if ui["bar"] is None:
-                ui["bar"] = _progress(len(todo), progress, campaign.name)
-
-        def record(rec):
-            i = rec["index"]
-            store.record({k: v for k, v in rec.items() if k != "trace"}, campaign.group_of(factors[i]), factors[i])
-            if rec.get("trace") is not None:
-                _write_trace(out_dir, rec)
-            counts[rec["status"]] += 1
-            bar = ui["bar"]
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix_str(f"ok {counts['ok']}, failed {counts['failed']}, "
-                                    f"remaining {len(todo) - counts['ok'] - counts['failed']}")
-
-        try:
-            if todo and workers == 0 and dask is None:
-                make_bar()
-                for i in todo:
-                    record(execute_run(plan, i, factors[i]))
-            elif todo:
-                n_workers = min(workers or 1, len(todo)) if dask is None else (workers or 2)
-                _run_pool(plan, todo, factors, n_workers, dask, record, make_bar)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            if ui["bar"] is not None:
-                ui["bar"].close()
-        elapsed = time.perf_counter() - t_start
-        from .campaign_report import write_report
-        summary, text = write_report(campaign, store, out_dir, plots=plots, runs_planned=n,
-                                     extra={"backend": backend, "elapsed_s": elapsed, "runs_this_session":
-                                            counts["ok"] + counts["failed"], "interrupted": interrupted,
-                                            "executor": "in-process" if (workers == 0 and dask is None) else
-                                            ("dask" if dask is not None else f"process pool ({workers})")})
-    finally:
-        store.close()
-    status = EXIT_INTERRUPTED if interrupted else (0 if summary["requirements_passed"] else EXIT_REQUIREMENT_FAILED)
-    return Outcome(summary, text, status, interrupted, counts["ok"] + counts["failed"])
-
-
-def _failed(i: int, error: str) -> dict:
-    return {"index": i, "status": "failed", "error": error, "metrics": {}, "stop_reason": "error",
-            "sim_time_s": None, "wall_time_s": None, "worker": None, "trace": None}
-
-
-def _run_pool(plan, todo, factors, workers, dask, record, make_bar):
-    """Submit every run, record each as it finishes.
-
-    A worker process that dies (a crash inside an FMU) breaks a ProcessPoolExecutor and every
-    unfinished run in it. The runs that had started and not finished are the suspects: each is
-    re-run alone in a fresh one-process pool (a second death records it as failed); the runs
-    that had not started go to a new pool.
-    """
-    from concurrent.futures.process import BrokenProcessPool
-    pending = list(todo)
-    idle_breaks = 0
-    while pending:
-        started = _STARTED_CTX.SimpleQueue() if dask is None else None
-        executor, close = _make_executor(workers, dask, started)
-        broken = []
-        try:
-            futures = {executor.submit(execute_run, plan, i, factors[i]): i for i in pending}
-            pending = []
-            make_bar()                       # after the pool has forked its workers
-            for fut in cf.as_completed(futures):
-                i = futures[fut]
-                try:
-                    rec = fut.result()
-                except BrokenProcessPool:
-                    broken.append(i)
-                    continue
-                except Exception as exc:  # noqa: BLE001 - e.g. a Dask worker lost: the run failed
-                    rec = _failed(i, f"executor: {type(exc).__name__}: {exc}")
-                record(rec)
-        except BaseException:
-            _shutdown(executor, cancel=True)
-            if close:
-                close()
-            raise
-        _shutdown(executor, cancel=False)
-        if close:
-            close()
-        if not broken:
-            continue
-        ran = set()
-        while not started.empty():
-            ran.add(started.get())
-        ran &= set(broken)
-        idle_breaks = 0 if ran else idle_breaks + 1
-        if idle_breaks >= 2:
-            raise CampaignError("the worker processes died twice before starting a run: the process pool "
-                                "cannot work here (memory? a broken installation?)")
-        for i in sorted(broken):
-            if i not in ran:
-                pending.append(i)
-                continue
-            alone, _ = _make_executor(1, None, None)
-            try:
-                record(alone.submit(execute_run, plan, i, factors[i]).result())
-            except BrokenProcessPool:
-                record(_failed(i, "the worker process died during this run (twice, the second time alone): "
-                                  "a crash inside an FMU?"))
-            finally:
-                _shutdown(alone, cancel=False)
-
-
-def _shutdown(executor, cancel: bool):
-    """Shut an executor down; with cancel (an interrupt), stop this pool's own worker processes
-    at once: the runs in flight are lost (not recorded) and a resume runs them again."""
-    if cancel and isinstance(executor, cf.ProcessPoolExecutor):
-        for proc in list((getattr(executor, "_processes", None) or {}).values()):
-            try:
-                proc.terminate()
-            except Exception:  # noqa: BLE001
-                pass
-    try:
-        executor.shutdown(wait=not cancel, cancel_futures=cancel)
-    except TypeError:            # distributed's ClientExecutor: no cancel_futures
-        if cancel:
-            for f in list(getattr(executor, "_futures", ())):
-                try:
-                    f.cancel()
-                except Exception:  # noqa: BLE001
-                    pass
-        executor.shutdown(wait=not cancel)
-
-
-def run_single(campaign: Campaign, index: int, *, backend: str | None = None, fmu_dir=None):
-    """Re-run one run of the campaign here, from the file and its index: (record, factors).
-
-    The record is what a campaign stores for the run (status, metrics, ...), with a full-rate
-    trace.
-    """
-    facs = campaign.factors(index)          # checked like every run's values
-    backend = backend or campaign.backend
-    fdir = None
-    if backend == "fmu":
-        from .runner import default_fmu_dir
-        fdir = str(Path(fmu_dir) if fmu_dir else default_fmu_dir())
-    plan = campaign.plan(fdir, backend, "all")
-    plan.trace_every = 1
-    rec = execute_run(plan, index, facs)
-    return rec, facs
-
-
-# ==============================================================================================
-# Command line
-# ==============================================================================================
-
-def add_campaign_subcommand(subparsers):
-    """Add `parafoil-cosim campaign` to the CLI's subparsers."""
-    c = subparsers.add_parser(
-        "campaign", help="run a test campaign (grid / Monte Carlo runs, metrics, requirements, report)",
-        description="Run a campaign file (or a built-in campaign: landing-accuracy) on a local process pool "
-                    "or a Dask cluster; every run is stored in DIR/campaign.sqlite as it finishes; then "
-                    "write the report: DIR/summary.json, DIR/report.txt, DIR/dispersion.png, "
-                    "DIR/histograms.png. Exit status 1 if a requirement fails, 2 on bad input.")
-    c.add_argument("file", nargs="?", metavar="FILE", help="campaign TOML file or built-in campaign name")
-    c.add_argument("--out", default=None, metavar="DIR", help="output folder (default ./out/<campaign name>)")
-    c.add_argument("--workers", type=int, default=None, metavar="N",
-                   help="worker processes (default: the CPU count; 0: in this process, no pool)")
-    c.add_argument("--dask", default=None, metavar="ADDRESS",
-                   help="run on the Dask cluster at ADDRESS (tcp://host:8786); 'local' starts a LocalCluster "
-                        "of --workers processes")
-    c.add_argument("--resume", action="store_true", help="run only the runs missing from DIR's database")
-    c.add_argument("--runs", type=int, default=None, metavar="N", help="only the first N runs")
-    c.add_argument("--only", default=None, metavar="INDEX[,INDEX...]",
-                   help="re-run these runs alone in this process (full-rate result in DIR/only/), print their "
-                        "values and metrics and compare them with DIR's database if it has them")
-    c.add_argument("--backend", choices=BACKENDS, default=None,
-                   help="fmu (the FMUs, default unless the campaign says otherwise) or direct")
-    c.add_argument("--fmus", default=None, metavar="DIR", help="folder with the FMUs (built there if missing)")
-    c.add_argument("--traces", default=None, metavar="WHICH",
-                   help="per-run traces in DIR/traces/: none, failed (default), all, or indices 3,17")
-    c.add_argument("--report-only", action="store_true", help="only rewrite the report from DIR's database")
-    c.add_argument("--dry-run", action="store_true", help="check the file and print the runs' values; run nothing")
-    c.add_argument("--list", action="store_true", help="list the built-in campaigns")
-    c.add_argument("--no-progress", action="store_true", help="no progress bar")
-    c.add_argument("--no-plots", action="store_true", help="no PNG plots")
-    c.set_defaults(func=_cmd_campaign)
-    return c
-
-
-def _parse_indices(text: str, what: str) -> tuple[int, ...]:
-    try:
-        out = tuple(int(s) for s in text.split(",") if s.strip())
-    except ValueError:
-        raise CampaignError(f"{what} {text!r}: expected run indices like 3 or 3,17") from None
-    if not out or any(i < 0 for i in out):
-        raise CampaignError(f"{what} {text!r}: expected run indices >= 0")
-    return out
-
-
-def _cmd_campaign(args) -> int:
-    if args.list:
-        for name in builtin_campaigns():
-            print(f"{name:20s} {load_campaign(name).description}")
-        return 0
-    if not args.file:
-        raise CampaignError("campaign: give a campaign FILE or a built-in name (--list shows them)")
-    campaign = load_campaign(args.file)
-    out = Path(args.out) if args.out else Path("out") / campaign.name
-    traces = None
-    if args.traces is not None:
-        traces = args.traces if args.traces in TRACE_MODES else _parse_indices(args.traces, "--traces")
-    if args.dry_run:
-        n = args.runs or campaign.runs
-        campaign.validate_runs(n)
-        print(f"campaign {campaign.name}: {n} run(s) of scenario {campaign.scenario.name!r}, seed {campaign.seed}, "
-              f"{campaign.n_cells} grid cell(s); values are valid")
-        for i in range(n):
-            print(json.dumps({"index": i, "group": campaign.group_of(campaign.factors(i)), **campaign.factors(i)}))
-        return 0
-    if args.only is not None:
-        return _cmd_only(campaign, out, _parse_indices(args.only, "--only"), args)
-    if args.report_only:
-        from .campaign_report import write_report
-        if not (out / DB_NAME).exists():
-            raise CampaignError(f"--report-only: {out / DB_NAME} does not exist")
-        store = Store(out / DB_NAME)
-        try:
-            summary, text = write_report(campaign, store, out, plots=not args.no_plots,
-                                         runs_planned=args.runs or campaign.runs)
-        finally:
-            store.close()
-        print(text)
-        return 0 if summary["requirements_passed"] else EXIT_REQUIREMENT_FAILED
-    outcome = run_campaign(campaign, out, workers=args.workers, dask=args.dask, resume=args.resume, runs=args.runs,
-                           backend=args.backend, fmu_dir=args.fmus, progress=False if args.no_progress else None,
-                           plots=not args.no_plots, traces=traces)
-    print(outcome.report)
-    if outcome.interrupted:
-        print(f"parafoil-cosim campaign: interrupted; {outcome.summary['runs_total']} run(s) are in {out / DB_NAME}: "
-              f"run again with --resume to finish", file=sys.stderr)
-    return outcome.exit_status
-
-
-def _cmd_only(campaign: Campaign, out: Path, indices, args) -> int:
-    recorded = {}
-    if (out / DB_NAME).exists():
-        store = Store(out / DB_NAME)
-        try:
-            if store.meta().get("definition_hash") == campaign.definition_hash(args.backend or campaign.backend):
-                recorded = {r["index"]: r for r in store.rows() if r["index"] in indices}
-        finally:
-            store.close()
-    status = 0
-    d = out / "only"
-    d.mkdir(parents=True, exist_ok=True)
-    for i in indices:
-        rec, facs = run_single(campaign, i, backend=args.backend, fmu_dir=args.fmus)
-        if rec.get("trace") is not None:
-            cols, t, data = rec["trace"]
-            np.savetxt(d / f"run_{i:05d}.csv", np.column_stack([t, data]), delimiter=",",
-                       header=",".join(["time"] + cols), comments="", fmt="%.10g")
-        doc = {"index": i, "group": campaign.group_of(facs), "factors": facs, "status": rec["status"],
-               "error": rec["error"], "stop_reason": rec["stop_reason"], "sim_time_s": rec["sim_time_s"],
-               "metrics": {k: _nan_to_none(v) for k, v in rec["metrics"].items()}}
-        if i in recorded:
-            old = recorded[i]
-            same = old["status"] == rec["status"] and all(
-                (math.isnan(a) and math.isnan(rec["metrics"].get(k, 0.0))) or a == rec["metrics"].get(k)
-                for k, a in old["metrics"].items()) and set(old["metrics"]) == set(rec["metrics"])
-            doc["identical_to_recorded"] = same
-            if not same:
-                status = 1
-        (d / f"run_{i:05d}.json").write_text(json.dumps(doc, indent=2))
-        print(json.dumps(doc, indent=2))
-        if rec["status"] != "ok":
-            status = 1
-    print(f"full-rate results in {d}")
-    return status

@@ -8,6 +8,17 @@ gives the same report as an uninterrupted one.
 Statistics: over the runs that ended ok and whose metric applies (finite); s.d. is the
 sample standard deviation (n - 1), percentiles interpolate linearly (numpy's default).
 Angles are shown in degrees.
+
+A report over part of the planned runs (an interrupted campaign) says so: runs recorded /
+planned, per group too, and each requirement's verdict is final only when the missing runs
+cannot change it (a failure count already above its limit, a maximum already above its
+bound, a percentage that cannot reach its threshold even if every missing run hits, ...);
+otherwise it is "provisional pass" / "provisional fail" ("not evaluated" with no values
+yet), and the requirements are met only when every verdict is a final pass.
+
+Heading error: the study's delta-lambda, "difference between heading into wind and actual
+flight-path direction" (`metrics.heading_error`), in the study's sign, so that the table and
+the pilot's Table I compare like with like.
 """
 
 from __future__ import annotations
@@ -55,12 +66,11 @@ def statistic(v: np.ndarray, name: str) -> float | None:
 
 
 def _groups(campaign, rows) -> list[str]:
-    """Group labels in the grid's order (else first appearance), 'all' last."""
-    from .campaign import _label
+    """Group labels in the grid's order (else first appearance)."""
     order = []
     for name, values in campaign.grid:
         if name == campaign.group_by:
-            order = [_label(v) for v in values]
+            order = [campaign.label(v) for v in values]
     for r in rows:
         if r["group"] not in order:
             order.append(r["group"])
@@ -94,12 +104,44 @@ def _shown(metric, x):
     return _metrics.display(metric, x)[0]
 
 
-def evaluate(req, rows) -> dict:
+def _decided(req, kind, rows_value, missing: int):
+    """Whether the missing runs can still change a verdict: 'pass', 'fail' (either is final) or
+    None (undecided). rows_value: what the verdict was computed from (see evaluate)."""
+    if missing == 0:
+        return "final"
+    if kind == "failures":
+        nf = rows_value
+        return "fail" if nf > req.max_failed_runs else ("pass" if nf + missing <= req.max_failed_runs else None)
+    if kind == "percent":
+        hits, n = rows_value
+        best = 100.0 * (hits + missing) / (n + missing)     # every missing run applies and hits
+        worst = 100.0 * hits / (n + missing)                # every missing run applies and misses
+        if best < req.at_least_percent:
+            return "fail"
+        return "pass" if n and worst >= req.at_least_percent else None
+    s = rows_value                                           # a statistic
+    if s is None:
+        return None
+    if req.statistic in ("max", "abs_max"):                  # can only grow with more runs
+        if req.max is not None and s > req.max:
+            return "fail"
+        return "pass" if req.max is None and (req.min is None or s >= req.min) else None
+    if req.statistic == "min":                               # can only fall with more runs
+        if req.min is not None and s < req.min:
+            return "fail"
+        return "pass" if req.min is None and (req.max is None or s <= req.max) else None
+    return None
+
+
+def evaluate(req, rows, missing: int = 0) -> dict:
+    """The verdict of a requirement over the recorded runs in its scope; `missing`: how many
+    planned runs of its scope are not recorded (0: a complete campaign)."""
     scope = [r for r in rows if req.groups is None or r["group"] in req.groups]
-    out = {"name": req.name, "groups": list(req.groups) if req.groups else "all", "runs": len(scope)}
+    out = {"name": req.name, "groups": list(req.groups) if req.groups else "all", "runs": len(scope),
+           "runs_missing": missing}
     if req.kind == "failures":
         nf = sum(r["status"] != "ok" for r in scope)
-        ok = nf <= req.max_failed_runs
+        ok, basis = nf <= req.max_failed_runs, nf
         out.update(kind="failures", value=nf, limit=f"<= {req.max_failed_runs}",
                    detail=f"{nf} failed run(s), at most {req.max_failed_runs} allowed")
     elif req.kind == "statistic":
@@ -118,6 +160,7 @@ def evaluate(req, rows) -> dict:
             ok = (req.max is None or s <= req.max) and (req.min is None or s >= req.min)
             detail = (f"{req.statistic} of {req.metric} = {_shown(req.metric, s):.4g}{u} over {len(v)} run(s); "
                       f"required {' and '.join(bounds)}")
+        basis = s
         out.update(kind="statistic", metric=req.metric, statistic=req.statistic, value=_shown(req.metric, s),
                    unit=unit, limit=" and ".join(bounds), n=len(v), detail=detail)
     else:
@@ -127,13 +170,29 @@ def evaluate(req, rows) -> dict:
         hit = np.abs(v) <= x if cond == "within" else (v <= x if cond == "below" else v >= x)
         pct = float(100.0 * np.mean(hit)) if len(v) else None
         ok = pct is not None and pct >= req.at_least_percent
+        basis = (int(np.sum(hit)), len(v))
         sym = {"within": "|x| <=", "below": "x <=", "above": "x >="}[cond]
         detail = (f"{'n/a' if pct is None else f'{pct:.1f}'} % of {len(v)} run(s) with {req.metric} {sym} "
                   f"{_shown(req.metric, x):.4g}{' ' + unit if unit else ''}; required >= {req.at_least_percent:g} %")
         out.update(kind="percent", metric=req.metric, value=pct, unit="%", limit=f">= {req.at_least_percent:g}",
                    n=len(v), detail=detail)
-    out["verdict"] = "pass" if ok else "fail"
+    decided = _decided(req, req.kind, basis, missing)
+    if decided == "final":
+        out["verdict"], out["final"] = ("pass" if ok else "fail"), True
+    elif decided is not None:
+        out["verdict"], out["final"] = decided, True
+    elif out.get("n", 1) == 0 and req.kind != "failures":
+        out["verdict"], out["final"] = "not evaluated", False
+    else:
+        out["verdict"], out["final"] = ("provisional pass" if ok else "provisional fail"), False
     return out
+
+
+def requirements_passed(verdicts) -> bool | None:
+    """True: every verdict a final pass; False: one a final fail; None: not decided yet."""
+    if any(v["verdict"] == "fail" for v in verdicts):
+        return False
+    return True if all(v["verdict"] == "pass" for v in verdicts) else None
 
 
 # ----- the report ------------------------------------------------------------------------------
@@ -151,11 +210,17 @@ def _clean(x):
     return x
 
 
-def summarize(campaign, rows, runs_planned: int | None = None, extra: dict | None = None) -> dict:
+def summarize(campaign, rows, runs_planned: int | None = None, extra: dict | None = None,
+              missing: dict[str, int] | None = None) -> dict:
+    """The report's content; `missing`: group -> planned runs of it not recorded (none: complete)."""
+    missing = {g: k for g, k in (missing or {}).items() if k}
     groups = _groups(campaign, rows)
+    groups += [g for g in missing if g not in groups]
     table = {g: table_row(campaign, [r for r in rows if r["group"] == g]) for g in groups}
     hrows = rows if campaign.heading_groups is None else [r for r in rows if r["group"] in campaign.heading_groups]
     table["all"] = table_row(campaign, rows, hrows)
+    for g, row in table.items():
+        row["planned"] = row["runs"] + (sum(missing.values()) if g == "all" else missing.get(g, 0))
     names = []
     for r in rows:
         for k in r["metrics"]:
@@ -169,19 +234,20 @@ def summarize(campaign, rows, runs_planned: int | None = None, extra: dict | Non
             s = stats(_values(sel, m))
             unit = _metrics.display(m, 0.0)[1]
             per_metric[g][m] = {k: (_shown(m, v) if k != "n" else v) for k, v in s.items()} | {"unit": unit}
-    verdicts = [evaluate(q, rows) for q in campaign.requirements]
+    verdicts = [evaluate(q, rows, sum(k for g, k in missing.items() if q.groups is None or g in q.groups))
+                for q in campaign.requirements]
     failed = [{"index": r["index"], "group": r["group"], "error": r["error"]} for r in rows if r["status"] != "ok"]
     summary = {
         "campaign": campaign.name, "description": campaign.description, "source": campaign.source,
         "scenario": campaign.scenario.name, "seed": campaign.seed, "group_by": campaign.group_by,
         "runs_planned": runs_planned if runs_planned is not None else campaign.runs,
-        "runs_total": len(rows), "runs_ok": sum(r["status"] == "ok" for r in rows), "runs_failed": len(failed),
+        "runs_total": len(rows), "runs_missing": sum(missing.values()), "complete": not missing, "runs_ok": sum(r["status"] == "ok" for r in rows), "runs_failed": len(failed),
         "runs_not_landed": table["all"]["not_landed"],
         "run_wall_time_s": float(sum(r["wall_time_s"] or 0.0 for r in rows)),
         "heading_tolerance_deg": campaign.heading_tolerance * R2D,
         "heading_groups": list(campaign.heading_groups) if campaign.heading_groups else "all",
         "table": table, "metrics": per_metric, "requirements": verdicts,
-        "requirements_passed": all(v["verdict"] == "pass" for v in verdicts),
+        "requirements_passed": requirements_passed(verdicts),
         "failed_runs": failed,
     }
     if campaign.reference:
@@ -196,19 +262,36 @@ def _f(x, fmt=".1f"):
     return "-" if x is None else format(x, fmt)
 
 
+HEADING_ERROR_DEFINITION = ("heading error = the study's delta-lambda, the direction into the wind minus the "
+                            "flight-path direction at touchdown, in deg: positive when the flight path points left "
+                            "of (counterclockwise from) the direction into the wind")
+
+
+def _tag(verdict: str) -> str:
+    return {"pass": "PASS", "fail": "FAIL", "provisional pass": "PASS so far", "provisional fail": "FAIL so far",
+            "not evaluated": "NOT EVALUATED"}[verdict]
+
+
 def format_report(summary: dict) -> str:
     s = summary
     tol = s["heading_tolerance_deg"]
+    partial = not s.get("complete", True)
     lines = [f"campaign {s['campaign']}: {s['runs_total']} of {s['runs_planned']} run(s) recorded, "
              f"{s['runs_ok']} ok, {s['runs_failed']} failed, {s['runs_not_landed']} did not land "
              f"(scenario {s['scenario']}, seed {s['seed']}"
-             + (f", backend {s['backend']}" if "backend" in s else "") + ")", ""]
-    head = (f"{'group':>8} {'runs':>5} {'failed':>6} {'miss mean':>9} {'s.d.':>6} {'p95':>6} "
+             + (f", backend {s['backend']}" if "backend" in s else "") + ")"]
+    if partial:
+        lines.append(f"PARTIAL REPORT: {s['runs_missing']} of the {s['runs_planned']} planned runs are not recorded "
+                     f"(run again with --resume to finish); the tables cover the {s['runs_total']} recorded runs "
+                     f"and requirement verdicts are provisional unless the missing runs cannot change them")
+    lines.append("")
+    head = (f"{'group':>8} {'runs':>9} {'failed':>6} {'miss mean':>9} {'s.d.':>6} {'p95':>6} "
             f"{'hdg err mean':>12} {'s.d.':>6} {'% <= ' + format(tol, 'g') + ' deg':>12}")
-    lines += [f"Terminal accuracy per {s['group_by'] or 'campaign'} (miss distance in m, heading error in deg "
-              f"= flight-path direction minus the direction into the wind)", head, "-" * len(head)]
+    lines += [f"Terminal accuracy per {s['group_by'] or 'campaign'} (miss distance in m; {HEADING_ERROR_DEFINITION})"
+              + ("; runs: recorded/planned" if partial else ""), head, "-" * len(head)]
     for g, row in s["table"].items():
-        lines.append(f"{g:>8} {row['runs']:>5} {row['failed']:>6} {_f(row['miss_mean']):>9} {_f(row['miss_sd']):>6} "
+        runs = f"{row['runs']}/{row['planned']}" if partial else str(row["runs"])
+        lines.append(f"{g:>8} {runs:>9} {row['failed']:>6} {_f(row['miss_mean']):>9} {_f(row['miss_sd']):>6} "
                      f"{_f(row['miss_p95']):>6} {_f(row['heading_error_mean']):>12} {_f(row['heading_error_sd']):>6} "
                      f"{_f(row['percent_heading_within']):>12}")
     if s.get("heading_groups") not in (None, "all"):
@@ -219,6 +302,7 @@ def format_report(summary: dict) -> str:
         lines += ["", f"Side by side with {lab}: {ref.get('citation', '')}"]
         if ref.get("note"):
             lines.append(f"  {ref['note']}")
+        lines.append("  (heading error in the same definition and sign on both sides)")
         head = (f"{'group':>8} | {'runs':>9} | {'miss mean':>13} | {'miss s.d.':>13} | {'hdg err mean':>13} | "
                 f"{'hdg err s.d.':>13} | {'% <= ' + format(tol, 'g') + ' deg':>13}")
         lines += [f"{'':>8} | {'this/ref':>9} | {'this/ref':>13} | {'this/ref':>13} | {'this/ref':>13} | "
@@ -234,11 +318,21 @@ def format_report(summary: dict) -> str:
                 cells.append(f"{ours + ' / ' + theirs:>{9 if k == 'runs' else 13}}")
             lines.append(f"{g:>8} | " + " | ".join(cells))
     if s["requirements"]:
-        lines += ["", "Requirements:"]
+        lines += ["", "Requirements:" if not partial else
+                  f"Requirements (over {s['runs_total']} of the {s['runs_planned']} planned runs; 'so far': provisional, "
+                  f"the missing runs can change it):"]
         for v in s["requirements"]:
-            lines.append(f"  [{v['verdict'].upper():4}] {v['name']}: {v['detail']}"
-                         + (f" (groups {', '.join(v['groups'])})" if v["groups"] != "all" else ""))
-        lines.append("  all requirements met" if s["requirements_passed"] else "  REQUIREMENT(S) NOT MET")
+            lines.append(f"  [{_tag(v['verdict']):4}] {v['name']}: {v['detail']}"
+                         + (f" (groups {', '.join(v['groups'])})" if v["groups"] != "all" else "")
+                         + (f"; {v['runs_missing']} run(s) of its scope missing" if v.get("runs_missing") else ""))
+        passed = s["requirements_passed"]
+        if passed is True:
+            lines.append("  all requirements met")
+        elif passed is False:
+            lines.append("  REQUIREMENT(S) NOT MET")
+        else:
+            lines.append(f"  requirements NOT DECIDED: {s['runs_missing']} of the {s['runs_planned']} planned runs are "
+                         f"missing")
     if s["failed_runs"]:
         lines += ["", f"Failed runs ({len(s['failed_runs'])}):"]
         for f in s["failed_runs"][:20]:
@@ -249,14 +343,23 @@ def format_report(summary: dict) -> str:
 
 
 def write_report(campaign, store, out_dir: Path, *, plots: bool = True, runs_planned: int | None = None,
-                 extra: dict | None = None) -> tuple[dict, str]:
-    """Write DIR/summary.json, DIR/report.txt and (plots) DIR/dispersion.png, DIR/histograms.png."""
+                 extra: dict | None = None, factors: list | None = None) -> tuple[dict, str]:
+    """Write DIR/summary.json, DIR/report.txt and (plots) DIR/dispersion.png, DIR/histograms.png.
+
+    factors: the planned runs' values by index, if known (else the missing runs' are computed),
+    for the groups of the runs not recorded."""
     out_dir = Path(out_dir)
     n = runs_planned if runs_planned is not None else campaign.runs
     rows = store.rows(limit=n)
-    summary = summarize(campaign, rows, n, extra)
+    recorded = {r["index"] for r in rows}
+    missing: dict[str, int] = {}
+    for i in range(n):
+        if i not in recorded:
+            g = campaign.group_of(factors[i] if factors is not None else campaign.factors(i))
+            missing[g] = missing.get(g, 0) + 1
+    summary = summarize(campaign, rows, n, extra, missing)
     if plots and rows:
-        summary["plots"] = [str(p) for p in plot_campaign(campaign, rows, out_dir)]
+        summary["plots"] = [str(p) for p in plot_campaign(campaign, rows, out_dir, n)]
     text = format_report(summary)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
     (out_dir / "report.txt").write_text(text + "\n")
@@ -265,7 +368,7 @@ def write_report(campaign, store, out_dir: Path, *, plots: bool = True, runs_pla
 
 # ----- plots -----------------------------------------------------------------------------------
 
-def plot_campaign(campaign, rows, out_dir: Path) -> list[Path]:
+def plot_campaign(campaign, rows, out_dir: Path, runs_planned: int | None = None) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -312,7 +415,7 @@ def plot_campaign(campaign, rows, out_dir: Path) -> list[Path]:
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.8))
     for ax, metric, label, scale in ((axes[0], "miss_distance", "miss distance [m]", 1.0),
-                                     (axes[1], "heading_error", "heading error at touchdown [deg]", R2D)):
+                                     (axes[1], "heading_error", "heading error at touchdown (into-wind minus flight path) [deg]", R2D)):
         data = [_values([r for r in rows if r["group"] == g], metric) * scale for g in groups]
         data_all = np.concatenate(data) if data else np.array([])
         if len(data_all):
@@ -327,6 +430,7 @@ def plot_campaign(campaign, rows, out_dir: Path) -> list[Path]:
     if campaign.heading_tolerance:
         for x in (-campaign.heading_tolerance * R2D, campaign.heading_tolerance * R2D):
             axes[1].axvline(x, color="k", ls="--", lw=0.8)
-    fig.suptitle(f"{campaign.name}: {len(rows)} run(s)")
+    partial = runs_planned is not None and len(rows) < runs_planned
+    fig.suptitle(f"{campaign.name}: {len(rows)} run(s)" + (f" of {runs_planned} planned (partial)" if partial else ""))
     paths.append(save_figure(fig, out_dir / "histograms.png"))
     return paths

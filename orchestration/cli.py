@@ -186,6 +186,181 @@ def _one_line(exc) -> str:
     return " ".join(str(exc).split())
 
 
+# ----- campaign ----------------------------------------------------------------------------
+
+def _add_campaign_subcommand(sub):
+    from .campaign import BACKENDS
+    c = sub.add_parser(
+        "campaign", help="run a test campaign (grid / Monte Carlo runs, metrics, requirements, report)",
+        description="Run a campaign file (or a built-in campaign: landing-accuracy) on a local process pool "
+                    "or a Dask cluster; every run is stored in DIR/campaign.sqlite as it finishes; then "
+                    "write the report: DIR/summary.json, DIR/report.txt, DIR/dispersion.png, "
+                    "DIR/histograms.png. Angles are shown in degrees. Exit status 1 if a requirement fails "
+                    "(or cannot be decided: a report over part of the planned runs), 2 on bad input, 130 when "
+                    "interrupted (the finished runs stay in DIR/campaign.sqlite: --resume finishes).")
+    c.add_argument("file", nargs="?", metavar="FILE", help="campaign TOML file or built-in campaign name")
+    c.add_argument("--out", default=None, metavar="DIR", help="output folder (default ./out/<campaign name>)")
+    c.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes (default: the CPU count; 0: in this process, no pool)")
+    c.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on the Dask cluster at ADDRESS (tcp://host:8786); 'local' starts a LocalCluster "
+                        "of --workers processes")
+    c.add_argument("--resume", action="store_true", help="run only the runs missing from DIR's database")
+    c.add_argument("--runs", type=int, default=None, metavar="N", help="only the first N runs")
+    c.add_argument("--only", default=None, metavar="INDEX[,INDEX...]",
+                   help="re-run these runs alone in this process (full-rate result in DIR/only/), print their "
+                        "values and metrics (angles in degrees) and compare them with DIR's database if it "
+                        "has them")
+    c.add_argument("--backend", choices=BACKENDS, default=None,
+                   help="fmu (the FMUs, default unless the campaign says otherwise) or direct")
+    c.add_argument("--fmus", default=None, metavar="DIR", help="folder with the FMUs (built there if missing)")
+    c.add_argument("--traces", default=None, metavar="WHICH",
+                   help="per-run traces in DIR/traces/: none, failed (default), all, or indices 3,17")
+    c.add_argument("--report-only", action="store_true", help="only rewrite the report from DIR's database")
+    c.add_argument("--dry-run", action="store_true",
+                   help="check the file and print the runs' values (angles in degrees); run nothing")
+    c.add_argument("--list", action="store_true", help="list the built-in campaigns")
+    c.add_argument("--no-progress", action="store_true", help="no progress bar")
+    c.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    c.set_defaults(func=_cmd_campaign)
+    return c
+
+
+def _campaign_warning(message: str):
+    print(f"parafoil-cosim campaign: warning: {_one_line(message)}", file=sys.stderr)
+
+
+def _campaign_error(message: str):
+    print(f"parafoil-cosim campaign: error: {_one_line(message)}", file=sys.stderr)
+
+
+def _parse_indices(text: str, what: str, runs: int) -> tuple[int, ...]:
+    from .campaign import CampaignError
+    try:
+        out = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise CampaignError(f"{what} {text!r}: expected run indices like 3 or 3,17") from None
+    if not out or any(not 0 <= i < runs for i in out):
+        raise CampaignError(f"{what} {text!r}: expected run indices within [0, {runs - 1}] (the campaign's runs)")
+    return out
+
+
+def _shown(campaign, values: dict, metrics: bool = False) -> tuple[dict, dict]:
+    """(values, units) as the command line shows them: angles in degrees, NaN as null."""
+    from .metrics import display, in_display_unit
+    out, units = {}, {}
+    for k, v in values.items():
+        if isinstance(v, float) and math.isnan(v):
+            v, u = None, display(k, 0.0)[1] if metrics else ""
+        else:
+            v, u = display(k, v) if metrics else in_display_unit(v, campaign.unit_of(k))
+        out[k] = v
+        if u:
+            units[k] = u
+    return out, units
+
+
+def _requirements_line(summary: dict, out: Path):
+    """The one stderr line of a campaign whose requirements are not met (or not decided)."""
+    if summary["requirements_passed"] is False:
+        names = [v["name"] for v in summary["requirements"] if v["verdict"] == "fail"]
+        _campaign_error(f"requirement(s) not met: {'; '.join(names)} (report: {out / 'report.txt'})")
+    else:
+        _campaign_error(f"requirements not decided: {summary['runs_missing']} of the {summary['runs_planned']} planned "
+                        f"runs are not recorded (run again with --resume; report: {out / 'report.txt'})")
+
+
+def _cmd_campaign(args) -> int:
+    from .campaign import TRACE_MODES, CampaignError, builtin_campaigns, check_runs, load_campaign
+    from .campaign_run import EXIT_INTERRUPTED, exit_status, run_campaign
+
+    if args.list:
+        for name in builtin_campaigns():
+            print(f"{name:20s} {load_campaign(name).description}")
+        return 0
+    if not args.file:
+        raise CampaignError("campaign: give a campaign FILE or a built-in name (--list shows them)")
+    campaign = load_campaign(args.file)
+    out = Path(args.out) if args.out else Path("out") / campaign.name
+    runs = check_runs(args.runs) if args.runs is not None else campaign.runs
+    traces = None
+    if args.traces is not None:
+        traces = args.traces if args.traces in TRACE_MODES else _parse_indices(args.traces, "--traces", runs)
+    if args.dry_run:
+        values = campaign.all_factors(runs)
+        print(f"campaign {campaign.name}: {runs} run(s) of scenario {campaign.scenario.name!r}, seed "
+              f"{campaign.seed}, {campaign.n_cells} grid cell(s); values are valid (angles in degrees)")
+        for i, facs in enumerate(values):
+            shown, units = _shown(campaign, facs)
+            print(json.dumps({"index": i, "group": campaign.group_of(facs), **shown}))
+        return 0
+    if args.only is not None:
+        return _cmd_only(campaign, out, _parse_indices(args.only, "--only", runs), args)
+    if args.report_only:
+        return _cmd_report_only(campaign, out, runs, args)
+    outcome = run_campaign(campaign, out, workers=args.workers, dask=args.dask, resume=args.resume, runs=args.runs,
+                           backend=args.backend, fmu_dir=args.fmus, progress=False if args.no_progress else None,
+                           plots=not args.no_plots, traces=traces, warn=_campaign_warning)
+    print(outcome.report)
+    if outcome.interrupted:
+        print(f"parafoil-cosim campaign: interrupted; {outcome.summary['runs_total']} run(s) are in "
+              f"{out / 'campaign.sqlite'}: run again with --resume to finish", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    status = exit_status(outcome.summary)
+    if status:
+        _requirements_line(outcome.summary, out)
+    return status
+
+
+def _cmd_report_only(campaign, out: Path, runs: int, args) -> int:
+    from .campaign_report import write_report
+    from .campaign_run import exit_status, open_results
+
+    store = open_results(campaign, out)
+    try:
+        summary, text = write_report(campaign, store, out, plots=not args.no_plots, runs_planned=runs)
+    finally:
+        store.close()
+    print(text)
+    status = exit_status(summary)
+    if status:
+        _requirements_line(summary, out)
+    return status
+
+
+def _cmd_only(campaign, out: Path, indices, args) -> int:
+    import numpy as np
+    from .campaign_run import recorded_runs, run_single, same_result
+
+    recorded = recorded_runs(campaign, out, indices, args.backend)
+    problems = []
+    d = out / "only"
+    d.mkdir(parents=True, exist_ok=True)
+    for i in indices:
+        rec, facs = run_single(campaign, i, backend=args.backend, fmu_dir=args.fmus)
+        if rec.get("trace") is not None:
+            cols, t, data = rec["trace"]
+            np.savetxt(d / f"run_{i:05d}.csv", np.column_stack([t, data]), delimiter=",",
+                       header=",".join(["time"] + cols), comments="", fmt="%.10g")
+        factors, funits = _shown(campaign, facs)
+        metrics, munits = _shown(campaign, rec["metrics"], metrics=True)
+        doc = {"index": i, "group": campaign.group_of(facs), "factors": factors, "status": rec["status"],
+               "error": rec["error"], "stop_reason": rec["stop_reason"], "sim_time_s": rec["sim_time_s"],
+               "metrics": metrics, "units": funits | munits}
+        if i in recorded:
+            doc["identical_to_recorded"] = same_result(recorded[i], rec)
+            if not doc["identical_to_recorded"]:
+                problems.append(f"run {i} differs from the one recorded in {out}")
+        (d / f"run_{i:05d}.json").write_text(json.dumps(doc, indent=2))
+        print(json.dumps(doc, indent=2))
+        if rec["status"] != "ok":
+            problems.append(f"run {i} failed: {rec['error']}")
+    print(f"full-rate results in {d}")
+    if problems:
+        _campaign_error("; ".join(problems))
+    return 1 if problems else 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (`prog: error: message`, exit status 2), no usage dump."""
 
@@ -281,13 +456,12 @@ def build_parser() -> argparse.ArgumentParser:
     from ..fmus.build import add_build_subcommand
     from ..fmus.host_env import add_fmu_env_subcommand
     from .bifurcation import add_bifurcation_subcommand
-    from .campaign import add_campaign_subcommand
     from .linear import add_linear_subcommand
     add_build_subcommand(sub)
     add_fmu_env_subcommand(sub)
     add_linear_subcommand(sub)
     add_bifurcation_subcommand(sub)
-    add_campaign_subcommand(sub)
+    _add_campaign_subcommand(sub)
     return p
 
 

@@ -17,14 +17,20 @@ are angles so that reports show them in degrees. A metric that does not apply to
 (stored as NULL): touchdown metrics of a run that never reached the stop height, the heading
 error in calm air.
 
-Heading error (the study's delta-lambda, "difference between heading into wind and actual
-flight-path direction"): ``heading_error = wrap(track - into_wind)`` at touchdown, in
-(-pi, pi], positive when the flight path points clockwise (to the right, seen from above) of
-the direction into the wind. ``track = atan2(v_c, u_c)`` is the ground-track direction of the
-joint C; ``into_wind`` is the direction the mean wind blows from (``wind.wind_from``) for the
-profiles that have one (constant, log, A-D), and for a 'table' profile the direction the
-recorded wind at touchdown comes from. ``heading_error_canopy`` is the same with the canopy
-heading psi_p instead of the track; the two differ by the crab angle.
+Heading error: the study's delta-lambda (its Table I and list of symbols: "heading error (that
+is, difference between heading into wind and actual flight-path direction)"), in its order:
+``heading_error = wrap(into_wind - track)`` at touchdown, in (-pi, pi]. Both directions are
+measured from north, clockwise seen from above. The study's lambda is the "direction of flight
+referenced to north", the angle between the ground velocity and its Y_C axis (north); the study
+does not state its sense, but its axes X_C west, Y_C north, Z_C down are right-handed, so a
+positive angle about Z_C turns north toward east: clockwise, as here. The sign of the
+difference does not depend on that sense; its wording does: the heading error is positive when
+the flight path points counterclockwise of (to the left of) the direction into the wind. ``track = atan2(v_c,
+u_c)`` is the ground-track direction of the joint C; ``into_wind`` is the direction the mean
+wind blows from (``wind.wind_from``) for the profiles that have one (constant, log, A-D), and
+for a 'table' profile the direction the recorded wind at touchdown comes from.
+``heading_error_canopy`` is the same with the canopy heading psi_p instead of the track
+(``wrap(into_wind - psi_p)``); the two differ by the crab angle.
 """
 
 from __future__ import annotations
@@ -102,23 +108,24 @@ def miss_east(res, params) -> float:
 
 
 def heading_error(res, params) -> float:
-    """Ground-track direction at touchdown minus the direction into the wind [rad]."""
+    """The study's delta-lambda: the direction into the wind minus the ground-track direction at
+    touchdown [rad], positive when the track points left of the direction into the wind."""
     td = _td(res)
     if td is None:
         return NAN
     psi_w = into_wind(res, params)
     if math.isnan(psi_w):
         return NAN
-    return _wrap(math.atan2(td["parafoil.v_c"], td["parafoil.u_c"]) - psi_w)
+    return _wrap(psi_w - math.atan2(td["parafoil.v_c"], td["parafoil.u_c"]))
 
 
 def heading_error_canopy(res, params) -> float:
-    """Canopy heading psi_p at touchdown minus the direction into the wind [rad]."""
+    """The direction into the wind minus the canopy heading psi_p at touchdown [rad]."""
     td = _td(res)
     if td is None:
         return NAN
     psi_w = into_wind(res, params)
-    return NAN if math.isnan(psi_w) else _wrap(td["parafoil.psi_p"] - psi_w)
+    return NAN if math.isnan(psi_w) else _wrap(psi_w - td["parafoil.psi_p"])
 
 
 def touchdown_vertical_speed(res, params) -> float:
@@ -174,12 +181,17 @@ UNITS = {"landed": "1", "miss_distance": "m", "miss_north": "m", "miss_east": "m
          "time_saturated": "s", "joint_force_peak": "N"}
 
 
+def in_display_unit(value, unit: str) -> tuple[object, str]:
+    """A value in SI `unit` as the edges (reports, the command line) show it: angles and angular
+    rates in degrees; other values as they are (no unit for "1")."""
+    if unit in ("rad", "rad/s") and isinstance(value, (int, float)) and not isinstance(value, bool):
+        return math.degrees(value), "deg" + unit[3:]
+    return value, ("" if unit == "1" else unit)
+
+
 def display(name: str, value: float) -> tuple[float, str]:
     """A metric value in the unit reports show it in (degrees for angles)."""
-    unit = UNITS.get(name, "")
-    if unit == "rad":
-        return math.degrees(value), "deg"
-    return value, ("" if unit == "1" else unit)
+    return in_display_unit(value, UNITS.get(name, ""))
 
 
 # ----- user metrics ----------------------------------------------------------------------------

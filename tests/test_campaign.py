@@ -23,9 +23,11 @@ import numpy as np
 import pytest
 
 from parafoil_cosim.orchestration import metrics as M
-from parafoil_cosim.orchestration.campaign import (CampaignError, DB_NAME, Store, add_campaign_subcommand,
-                                                   load_campaign, run_campaign, run_single)
+from parafoil_cosim.orchestration.campaign import CampaignError, load_campaign
 from parafoil_cosim.orchestration.campaign_report import evaluate
+from parafoil_cosim.orchestration.campaign_run import run_campaign, run_single
+from parafoil_cosim.orchestration.campaign_store import DB_NAME, Store
+from parafoil_cosim.orchestration.cli import build_parser
 from parafoil_cosim.orchestration.master import Result
 
 SHORT = """\
@@ -221,9 +223,10 @@ def test_builtin_metrics_by_their_definitions():
     m = M.compute(res, params, list(M.BUILTIN), [])
     assert m["miss_distance"] == pytest.approx(math.hypot(30.0, 30.0))
     assert (m["miss_north"], m["miss_east"]) == pytest.approx((30.0, -30.0))
-    # track 100 deg, into the wind 90 deg (wind from the east): 10 deg to the right = +10 deg
-    assert math.degrees(m["heading_error"]) == pytest.approx(10.0)
-    assert math.degrees(m["heading_error_canopy"]) == pytest.approx(5.0)
+    # the study's delta-lambda, heading into wind minus flight-path direction: into the wind 90 deg
+    # (wind from the east), track 100 deg (10 deg right of it): 90 - 100 = -10 deg; canopy 95 deg: -5 deg
+    assert math.degrees(m["heading_error"]) == pytest.approx(-10.0)
+    assert math.degrees(m["heading_error_canopy"]) == pytest.approx(-5.0)
     assert m["touchdown_vertical_speed"] == 4.5 and m["touchdown_ground_speed"] == 6.0
     assert m["flight_time"] == 0.25 and m["landed"] == 1.0
     assert m["max_bank"] == pytest.approx(0.3)
@@ -234,10 +237,30 @@ def test_builtin_metrics_by_their_definitions():
 def test_heading_error_wraps_across_north_and_uses_the_wind_table_direction():
     wf = math.radians(170.0)
     res = synthetic_result(-170.0, -170.0)
-    assert math.degrees(M.heading_error(res, {"wind.profile": "B", "wind.wind_from": wf})) == pytest.approx(20.0)
+    # into the wind 170 deg, track 190 deg: 170 - 190 = -20 deg, not 340 deg
+    assert math.degrees(M.heading_error(res, {"wind.profile": "B", "wind.wind_from": wf})) == pytest.approx(-20.0)
     # a table profile: the recorded wind at touchdown blows toward the west, so it comes from 90 deg
     assert math.degrees(M.into_wind(res, {"wind.profile": "table"})) == pytest.approx(90.0)
     assert math.isnan(M.heading_error(res, {"wind.profile": "calm"}))
+
+
+@pytest.mark.parametrize("into_deg, track_deg, delta_lambda_deg", [
+    (0.0, 350.0, 10.0),        # wind from the north, flying 10 deg left of it (toward 350 deg)
+    (0.0, 10.0, -10.0),        # 10 deg right of it
+    (270.0, 260.0, 10.0),      # wind from the west, flying 10 deg left of it
+    (180.0, 180.0, 0.0),       # straight into the wind
+    (90.0, 270.0, 180.0),      # downwind: +-180 deg, wrapped into (-180, 180]
+])
+def test_heading_error_is_the_studys_delta_lambda(into_deg, track_deg, delta_lambda_deg):
+    """The study (seed 001), list of symbols: "delta-lambda, heading error (that is, difference
+    between heading into wind and actual flightpath direction), degrees", with lambda the
+    "direction of flight referenced to north" (its axes X_C west, Y_C north, Z_C down: angles
+    clockwise from north seen from above). So delta-lambda = into-wind - flight path, and
+    positive when the flight path points left of the direction into the wind."""
+    res = synthetic_result(track_deg, track_deg)
+    params = {"wind.profile": "A", "wind.wind_from": math.radians(into_deg)}
+    assert math.degrees(M.heading_error(res, params)) == pytest.approx(delta_lambda_deg, abs=1e-9)
+    assert math.degrees(M.heading_error_canopy(res, params)) == pytest.approx(delta_lambda_deg, abs=1e-9)
 
 
 def test_touchdown_metrics_of_a_run_that_never_landed_do_not_apply():
@@ -350,11 +373,7 @@ def test_a_single_run_rerun_alone_gives_identical_metrics(tmp_path, capsys):
 
 
 def _parse(argv):
-    import argparse
-    parser = argparse.ArgumentParser(prog="parafoil-cosim")
-    sub = parser.add_subparsers(dest="command")
-    add_campaign_subcommand(sub)
-    return parser.parse_args(argv)
+    return build_parser().parse_args(argv)
 
 
 def test_an_existing_database_is_resumed_only_when_asked_and_only_for_the_same_definition(tmp_path):
@@ -380,7 +399,8 @@ def test_runs_option_runs_only_the_first_n(tmp_path):
 
 RESUME_SCRIPT = """
 import sys
-from parafoil_cosim.orchestration.campaign import load_campaign, run_campaign
+from parafoil_cosim.orchestration.campaign import load_campaign
+from parafoil_cosim.orchestration.campaign_run import run_campaign
 run_campaign(load_campaign(sys.argv[1]), sys.argv[2], workers=1, progress=False, plots=False)
 """
 

@@ -1,15 +1,17 @@
 """Fuzzing the command line with hypothesis: no input gives a traceback.
 
 Generated: scenario files (valid keys with wrong or right values, unknown keys, raw bytes),
-inline and file system descriptions, wind tables, and every option of `run`, `export-ssp`,
-`scenarios`, `trim` and `build`. The property: `main` returns (no exception escapes) with
+inline and file system descriptions, wind tables, campaign files (a short campaign with keys
+and table entries dropped or given other values, adversarial [derived] expressions, raw bytes),
+and every option of `run`, `export-ssp`, `scenarios`, `trim`, `build` and `campaign` (also on
+a folder whose database already holds runs). The property: `main` returns (no exception escapes) with
 
 * 0: a clean run (stdout only; a one-line warning on stderr is allowed);
 * 2: bad input, exactly one line on stderr, "parafoil-cosim ...: error: ...";
 * 1: a run (or a build) that failed after it started, one line on stderr saying so.
 
 Runs are kept short (stop times of a fraction of a second, or so long that the recording rule
-refuses them); the FMUs come from the session's build (`built_fmus`), also as the default FMU
+refuses them; campaigns of at most 3 runs, or a number of runs that is refused); the FMUs come from the session's build (`built_fmus`), also as the default FMU
 folder, so nothing is built into the user's cache.
 """
 
@@ -437,4 +439,225 @@ def test_build_options(data):
         (d / "v.toml").write_bytes(data.draw(st.binary(max_size=40)))
         argv += ["--vehicle", data.draw(st.sampled_from([str(VEHICLE), str(d / "v.toml"), str(d / "missing.toml"),
                                                          str(d)]))]
+    check_cli(argv)
+
+
+# ----- campaign ------------------------------------------------------------------------------------
+
+# a short campaign: 2 runs of 0.1 s on the direct backend, every section present
+CAMPAIGN_TOML = """\
+name = "fuzz"
+scenario = "landing"
+runs = 2
+seed = 3
+backend = "direct"
+stop_time = 0.1
+group_by = "wind.profile"
+metrics = ["miss_distance", "heading_error", "flight_time", "max_bank"]
+traces = "failed"
+trace_every = 5
+
+[parameters]
+"controller.mode" = 3
+"wind.turbulence" = "none"
+
+[grid]
+"wind.profile" = ["A", "B"]
+
+[draw]
+"wind.wind_from" = { distribution = "uniform", low = "-180 deg", high = "180 deg" }
+upwind = { distribution = "normal", mean = 90.0, sd = 20.0, low = 60.0, high = 120.0 }
+"wind.seed" = { distribution = "integer", low = 0, high = 1000 }
+"controller.onboard_Cn_da_scale" = { distribution = "choice", values = [0.9, 1.0, 1.1], weights = [1, 2, 1] }
+
+[derived]
+"parafoil.x0_n" = "upwind * cos(wind.wind_from)"
+"parafoil.y0_e" = "upwind * sin(wind.wind_from)"
+"parafoil.psi0" = "wrap(wind.wind_from + pi)"
+
+[[requirements]]
+name = "no failures"
+max_failed_runs = 0
+
+[[requirements]]
+metric = "flight_time"
+statistic = "max"
+max = "1 s"
+
+[[requirements]]
+metric = "max_bank"
+within = "180 deg"
+at_least_percent = 100.0
+groups = ["A"]
+
+[table]
+heading_tolerance = "10 deg"
+heading_groups = ["A", "B"]
+
+[reference]
+citation = "made up"
+[reference.groups.A]
+runs = 5
+miss_mean = "10 ft"
+heading_error_mean = "-1 deg"
+"""
+
+EXPRESSIONS = st.sampled_from([
+    "upwind * cos(wind.wind_from)", "10 ** 10 ** 10", "9 ** 9 ** 9", "2.0 ** 1e6", "'a' * 10 ** 9",
+    "'%0999999999d' % 1", "-" * 300 + "1", "(1).__class__", "__import__('os')", "round(5, -10 ** 18)",
+    " * ".join(str(i) for i in range(1, 41)), "index / 0", "sqrt(-1)", "'A' if index % 2 else 'B'", "upwnd",
+    "wind.wind_from + 10.0", "floor(1e300)", "1e999", "x" * 2000, "index", "replicate * 1.5",
+    "exp(1000)"]) | st.text(alphabet="0123456789+-*/%().e ", max_size=30) | NUMBERS
+DISTRIBUTION_ARGS = NUMBERS | st.sampled_from(["-180 deg", "10 deg", "1 km", "x", "", "1e400"]) \
+    | st.lists(NUMBERS | TEXT_VALUES, max_size=3)
+DISTRIBUTIONS = st.fixed_dictionaries(
+    {"distribution": st.sampled_from(["uniform", "normal", "choice", "integer", "gamma", ""]) | NUMBERS},
+    optional={k: DISTRIBUTION_ARGS for k in ("low", "high", "mean", "sd", "values", "weights", "junk")}) | SCALARS
+CAMPAIGN_KEYS = st.sampled_from(SETTABLE[:30]) | st.sampled_from(["upwind", "aux", "nobody.x", "", "sin", "index"])
+REQUIREMENTS = st.fixed_dictionaries({}, optional={
+    "name": st.text(max_size=8) | NUMBERS,
+    "metric": st.sampled_from(["miss_distance", "heading_error", "landed", "nope", "max_bank"]) | NUMBERS,
+    "statistic": st.sampled_from(["mean", "sd", "p95", "p200", "pxx", "abs_max", "min", "max"]) | NUMBERS,
+    "max": DISTRIBUTION_ARGS, "min": DISTRIBUTION_ARGS, "within": DISTRIBUTION_ARGS, "below": DISTRIBUTION_ARGS,
+    "above": DISTRIBUTION_ARGS, "at_least_percent": DISTRIBUTION_ARGS,
+    "max_failed_runs": st.sampled_from([0, 1, -1, "x", True]),
+    "groups": st.lists(st.sampled_from(["A", "B", "C", "Q"]) | NUMBERS, max_size=3) | SCALARS}) | SCALARS
+# values by key: the ones that set how long a campaign takes are short, or refused
+CAMPAIGN_VALUES = {
+    "name": st.text(max_size=12) | NUMBERS | st.sampled_from(["a/b", "x" * 200, "ok name"]),
+    "description": VALUES,
+    "scenario": st.sampled_from(["landing", "glide", "turn-sweep", "nope", "", "s.toml"]) | NUMBERS,
+    "runs": st.sampled_from([1, 2, 3, 0, -1, 100_001, 10 ** 9, "2", 2.0, True]),
+    "seed": st.sampled_from([0, 1, -1, 2 ** 62, "x", 1.5]),
+    "backend": st.sampled_from(["direct", "direct", "fmu", "gpu"]) | NUMBERS,
+    "stop_time": SHORT_TIMES, "step": STEPS,
+    "group_by": st.sampled_from(["wind.profile", "upwind", "wind.wind_from", "nope", "index", ""]) | NUMBERS,
+    "metrics": st.lists(st.sampled_from(["miss_distance", "heading_error", "nope", "math:sqrt", "json:dumps",
+                                         "nomodule:f", "math:nothing", "math:pi"]), max_size=3) | SCALARS,
+    "traces": st.sampled_from(["none", "failed", "all", [0, 1], [-1], "x", 3]),
+    "trace_every": st.sampled_from([1, 10, 0, -1, "x", 10 ** 9]),
+    "parameters": st.dictionaries(CAMPAIGN_KEYS, VALUES, max_size=3) | SCALARS,
+    "grid": st.dictionaries(CAMPAIGN_KEYS, st.lists(VALUES, max_size=3) | SCALARS, max_size=2) | SCALARS,
+    "draw": st.dictionaries(CAMPAIGN_KEYS, DISTRIBUTIONS, max_size=2) | SCALARS,
+    "derived": st.dictionaries(CAMPAIGN_KEYS, EXPRESSIONS, max_size=2) | SCALARS,
+    "requirements": st.lists(REQUIREMENTS, max_size=2) | SCALARS,
+    "table": st.fixed_dictionaries({}, optional={"heading_tolerance": DISTRIBUTION_ARGS,
+                                                 "heading_groups": st.lists(TEXT_VALUES, max_size=2) | SCALARS,
+                                                 "junk": SCALARS}) | SCALARS,
+    "reference": st.fixed_dictionaries({}, optional={
+        "citation": VALUES, "junk": SCALARS,
+        "groups": st.dictionaries(st.sampled_from(["A", "B", "all", ""]), st.dictionaries(
+            st.sampled_from(["runs", "miss_mean", "heading_error_mean", "percent_heading_within", "x"]),
+            DISTRIBUTION_ARGS, max_size=2) | SCALARS, max_size=2) | SCALARS}) | SCALARS,
+}
+
+
+@st.composite
+def campaign_documents(draw) -> dict:
+    """The short campaign with 0-3 keys (or entries of its tables) dropped or given other values."""
+    import tomllib
+    doc = tomllib.loads(CAMPAIGN_TOML)
+    for _ in range(draw(st.integers(0, 3))):
+        key = draw(st.sampled_from(sorted(CAMPAIGN_VALUES) + ["junk"]))
+        where = doc
+        if key in ("parameters", "grid", "draw", "derived") and isinstance(doc.get(key), dict) and draw(st.booleans()):
+            where, key = doc[key], draw(st.sampled_from(sorted(doc[key]) + ["upwind", "aux"]) | CAMPAIGN_KEYS)
+            values = {"parameters": VALUES, "grid": st.lists(VALUES, max_size=3), "draw": DISTRIBUTIONS,
+                      "derived": EXPRESSIONS}[next(k for k, v in doc.items() if v is where)]
+        else:
+            values = CAMPAIGN_VALUES.get(key, SCALARS)
+        if draw(st.integers(0, 3)) == 0:
+            where.pop(key, None)
+        else:
+            where[key] = draw(values)
+    return doc
+
+
+def campaign_toml(doc: dict) -> str:
+    """A campaign document as TOML: scalars first, then tables, then the array of tables."""
+    head = {k: v for k, v in doc.items() if not isinstance(v, dict) and not (k == "requirements" and isinstance(v, list)
+                                                                          and v and all(isinstance(r, dict) for r in v))}
+    text = toml_document(head)
+    for k, v in doc.items():
+        if isinstance(v, dict) and k not in head:
+            text += f"[{json.dumps(k)}]\n" + toml_document(v)
+    reqs = doc.get("requirements")
+    if "requirements" not in head and isinstance(reqs, list):
+        for r in reqs:
+            text += "[[requirements]]\n" + toml_document(r)
+    return text
+
+
+def _campaign_argv(d: Path, extra=()) -> list:
+    return ["campaign", d / "c.toml", "--out", d / "o", "--workers", "0", "--no-progress", "--no-plots", *extra]
+
+
+@fuzz(100)
+@given(doc=campaign_documents(), dry=st.integers(0, 4))
+def test_campaign_files(doc, dry):
+    d = _scratch()
+    (d / "c.toml").write_text(campaign_toml(doc), encoding="utf-8")
+    (d / "s.toml").write_text('stop_time = 0.1\nbackend = "direct"\n', encoding="utf-8")
+    check_cli(_campaign_argv(d, ["--dry-run"] if dry == 0 else []))
+
+
+@fuzz(20)
+@given(raw=st.binary(max_size=200) | st.text(max_size=200).map(str.encode)
+       | st.builds(lambda a, b: (CAMPAIGN_TOML[:a] + CAMPAIGN_TOML[b:]).encode(),
+                   st.integers(0, len(CAMPAIGN_TOML)), st.integers(0, len(CAMPAIGN_TOML))))
+def test_campaign_files_of_any_bytes(raw):
+    d = _scratch()
+    (d / "c.toml").write_bytes(raw)
+    check_cli(_campaign_argv(d))
+
+
+_CAMPAIGN_DONE: dict = {}
+
+
+def _campaign_done() -> Path:
+    """A folder with the short campaign's two runs recorded (copied for the examples that want it)."""
+    if not _CAMPAIGN_DONE:
+        d = _scratch()
+        (d / "c.toml").write_text(CAMPAIGN_TOML, encoding="utf-8")
+        assert check_cli(_campaign_argv(d))[0] == 0
+        _CAMPAIGN_DONE["dir"] = d
+    return _CAMPAIGN_DONE["dir"]
+
+
+@fuzz(60)
+@given(data=st.data())
+def test_campaign_options(data, built_fmus):
+    import shutil
+    d = _scratch()
+    if data.draw(st.booleans()):
+        shutil.copytree(_campaign_done(), d, dirs_exist_ok=True)      # a database with the two runs in it
+    else:
+        (d / "c.toml").write_text(CAMPAIGN_TOML.replace("runs = 2", f"runs = {data.draw(st.integers(1, 3))}"),
+                                  encoding="utf-8")
+    dry = data.draw(st.integers(0, 5)) == 0
+    # landing-accuracy only checked (--dry-run): its 200 FMU runs are not for a fuzz test
+    file = data.draw(st.sampled_from([d / "c.toml"] * 8 + ["nope", "", str(VEHICLE)] + (["landing-accuracy"] if dry
+                                                                                         else [])))
+    argv = ["campaign"] + ([file] if data.draw(st.integers(0, 19)) else [])
+    fmus = str(Path(built_fmus["Parafoil9DOF"]).parent)
+    options = {   # option: (valid values, bad values)
+        "--out": ([d / "o"], [VEHICLE, VEHICLE / "sub", "", "/proc/pfc/o"]),
+        "--workers": ([0, 0, 1, 2, 10 ** 6], [-1, "x", ""]),
+        "--dask": ([], ["nope", "x://y", "", "tcp://"]),
+        "--runs": ([1, 2, 3], [0, -1, "x", 100_001, 10 ** 30]),
+        "--only": (["0", "1", "0,1", "0,0"], ["-1", "x", "", "2", "1,,", "9" * 30]),
+        "--backend": (["direct", "direct", "fmu"], ["gpu", ""]),
+        "--fmus": ([fmus], [str(VEHICLE), str(VEHICLE / "x")]),
+        "--traces": (["none", "failed", "all", "0", "0,1"], ["-1", "x", ""]),
+    }
+    for opt, (good, bad) in options.items():
+        if data.draw(st.integers(0, 3)) == 0 or (opt == "--out" and data.draw(st.integers(0, 4))):
+            argv += [opt, data.draw(st.sampled_from(good if good and data.draw(st.integers(0, 3)) else bad))]
+    flags = ["--resume", "--resume", "--report-only", "--report-only", "--list", "--no-plots", "--no-plots",
+             "--help"]
+    argv += data.draw(st.lists(st.sampled_from(flags), max_size=2, unique=True)) + ["--no-progress"]
+    if dry:
+        argv.append("--dry-run")
+    if "--only" in argv and "--backend" not in argv:
+        argv += ["--backend", "direct"]
     check_cli(argv)

@@ -192,8 +192,8 @@ def test_file_names_resolve_against_the_scenario_folder_and_are_checked_before_a
 
 def test_the_step_limits_are_the_readmes_sampled_data_figures():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
-    m = re.search(r"is ([0-9.]+) s for Gauss-Seidel and ([0-9.]+) s for Jacobi", text)
-    assert m, "README's Linear analysis no longer states the largest steps"
+    m = re.search(r"Gauss-Seidel / Jacobi \| ([0-9.]+) / ([0-9.]+) s", text)
+    assert m, "README's linear-analysis figures no longer state the largest steps"
     assert STEP_LIMIT == {"gauss-seidel": float(m.group(1)), "jacobi": float(m.group(2))}
 
 

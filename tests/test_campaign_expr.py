@@ -1,0 +1,174 @@
+"""The [derived] expressions of a campaign: adversarial expressions finish at once or are refused
+with a message naming the expression (huge powers, deep nesting, long text, growth through
+repeated multiplication, attribute access and names that are not allowed); ordinary ones
+compute what arithmetic says.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from parafoil_cosim.orchestration.campaign import CampaignError, load_campaign
+from parafoil_cosim.orchestration.campaign_expr import ExpressionError, compile_expression
+
+KNOWN = {"a", "b", "index", "replicate", "wind.wind_from"}
+NS = {"a": 3, "b": 2.5, "index": 7, "replicate": 1, "wind.wind_from": math.radians(30.0)}
+
+
+def value(text, ns=NS):
+    return compile_expression(text, "[derived] x", KNOWN).evaluate(ns)
+
+
+FACTORIAL_40 = " * ".join(str(i) for i in range(1, 41))   # 40! > 2**63: refused where it grows past it
+
+REFUSED = [
+    # (expression, words the message must hold besides the expression itself)
+    ("10 ** 10 ** 10", ["bits", "64-bit"]),
+    ("9 ** 9 ** 9", ["bits"]),
+    ("2 ** 64", ["bits"]),
+    ("(-3) ** 41", ["bits"]),
+    ("10.0 ** 10.0 ** 10.0", ["overflows a float"]),
+    ("10 ** 400.0", ["overflows a float"]),
+    ("1.0000001 ** 9223372036854775807", ["overflows a float"]),
+    ("exp(1000)", ["OverflowError"]),
+    ("1e300 * 1e300", ["not a finite number"]),
+    ("floor(1e300)", ["bits"]),
+    ("(-8) ** 0.5", ["complex"]),
+    (FACTORIAL_40, ["bits"]),
+    ("a * 2 ** 61 * 2 ** 61", ["bits"]),
+    ("99999999999999999999", ["64-bit"]),
+    ("1e999", ["not finite"]),
+    ("'a' * 10 ** 9", ["takes numbers", "str"]),
+    ("'%0999999999d' % 1", ["takes numbers"]),
+    ("'ab' + 'cd'", ["takes numbers"]),
+    ("-'a'", ["takes a number"]),
+    ("round(5, -10 ** 18)", ["round(x, n)"]),
+    ("1 / 0", ["ZeroDivisionError"]),
+    ("sqrt(-1)", ["ValueError"]),
+    ("'-' * 999 + '1'", ["takes numbers"]),
+    ("-" * 500 + "1", ["nested too deeply"]),
+    ("+".join(["1"] * 300), ["nested too deeply"]),
+    ("(" * 250 + "1" + ")" * 250, ["not a valid expression"]),
+    ("1" + "+1" * 600, ["too long", "1000 characters"]),
+    ("'" + "a" * 5000 + "'", ["too long"]),
+    ("(1).__class__", ["attribute access"]),
+    ("().__class__.__bases__", ["attribute access"]),
+    ("a.real", ["unknown name 'a.real'"]),
+    ("sin.__globals__", ["unknown name 'sin.__globals__'"]),
+    ("wind.wind_from.imag", ["unknown name"]),
+    ("os", ["unknown name 'os'"]),
+    ("__import__('os').system('true')", ["__import__", "not an allowed function"]),
+    ("__import__('os')", ["'__import__'", "not an allowed function"]),
+    ("open('/etc/passwd')", ["'open'", "not an allowed function"]),
+    ("getattr(a, 'real')", ["not an allowed function"]),
+    ("sin(x=1)", ["positional arguments only"]),
+    ("max(*b)", ["positional arguments only"]),
+    ("[a]", ["List is not allowed"]),
+    ("a[0]", ["Subscript is not allowed"]),
+    ("[x for x in range(10 ** 9)]", ["ListComp is not allowed"]),
+    ("(lambda: 1)()", ["not an allowed function"]),
+    ("lambda: 1", ["Lambda is not allowed"]),
+    ("f'{a}'", ["JoinedStr is not allowed"]),
+    ("(y := 1)", ["NamedExpr is not allowed"]),
+    ("1j", ["Constant is not allowed"]),
+    ("a if b", ["not a valid expression"]),
+    ("a\x00", ["not a valid expression"]),
+    (5, ["must be an expression in a string"]),
+]
+
+
+@pytest.mark.parametrize("text, words", REFUSED, ids=[str(t)[:40] for t, _ in REFUSED])
+def test_an_adversarial_expression_is_refused_at_once_naming_it(text, words):
+    t0 = time.perf_counter()
+    with pytest.raises(ExpressionError) as err:
+        value(text)
+    assert time.perf_counter() - t0 < 0.5
+    msg = str(err.value)
+    assert "[derived] x = " in msg and "\n" not in msg
+    shown = repr(text)
+    assert shown in msg or (shown[:50] in msg and "characters)" in msg)   # long ones shortened, with their length
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+ALLOWED = [
+    ("2 ** 62", 2 ** 62),
+    ("2.0 ** 64", 2.0 ** 64),
+    ("-(2 ** 62) - (2 ** 62 - 1)", -(2 ** 63) + 1),
+    ("1 ** (2 ** 62)", 1),
+    ("(-1) ** (2 ** 62 + 1)", -1),
+    ("2 ** -2", 0.25),
+    (" * ".join(str(i) for i in range(1, 21)), math.factorial(20)),     # 20! < 2**63
+    ("a * b - index // 2 + index % 4", 3 * 2.5 - 3 + 3),
+    ("degrees(wind.wind_from)", 30.0),
+    ("round(b)", 2), ("round(2.345, 2)", 2.35), ("hypot(3, 4)", 5.0), ("min(a, b, 1)", 1), ("abs(-a)", 3),
+    ("'A' if index < 10 else 'B'", "A"),
+    ("a < b or not index", False),
+    ("1 < a < 4", True),
+    ("wrap(7.0)", math.remainder(7.0, math.tau)),
+    ("(" * 150 + "a" + ")" * 150, 3),
+    ("+".join(["1"] * 50), 50),
+]
+
+
+@pytest.mark.parametrize("text, expected", ALLOWED, ids=[t[:40] for t, _ in ALLOWED])
+def test_ordinary_expressions_compute_what_arithmetic_says(text, expected):
+    got = value(text)
+    assert got == pytest.approx(expected) and type(got) is type(expected)
+
+
+CAMPAIGN = """\
+name = "expr"
+scenario = "landing"
+runs = 3
+backend = "direct"
+[draw]
+upwind = {{ distribution = "uniform", low = 60.0, high = 120.0 }}
+[derived]
+{derived}
+"""
+
+
+def _campaign(tmp_path, derived: str):
+    p = tmp_path / "expr.toml"
+    p.write_text(CAMPAIGN.format(derived=derived))
+    return p
+
+
+def test_growth_through_a_chain_of_derived_values_is_refused_naming_the_run_and_expression(tmp_path):
+    p = _campaign(tmp_path, 'big = "2 ** 40"\nbigger = "big * big"\n')
+    with pytest.raises(CampaignError) as err:
+        load_campaign(p).validate_runs(3)
+    msg = str(err.value)
+    assert "run 0" in msg and "[derived] bigger = 'big * big'" in msg and "bits" in msg
+
+
+def test_the_command_line_refuses_a_huge_power_at_once_with_one_line(tmp_path):
+    """The expression that used to compute for minutes: exit status 2, one line naming it."""
+    p = _campaign(tmp_path, '"parafoil.h0" = "10 ** 10 ** 10"\n')
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "parafoil_cosim.orchestration.cli", "campaign", str(p), "--dry-run"],
+                          capture_output=True, text=True, timeout=120)
+    assert time.perf_counter() - t0 < 60
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr
+    assert lines[0].startswith("parafoil-cosim campaign: error: ")
+    assert "[derived] parafoil.h0 = '10 ** 10 ** 10'" in lines[0] and "bits" in lines[0]
+
+
+def test_a_derived_text_value_sets_a_string_variable(tmp_path):
+    p = _campaign(tmp_path, textwrap.dedent('''\
+        "wind.profile" = "'A' if index % 2 == 0 else 'B'"
+        "parafoil.h0" = "upwind * 0.5 + index"
+    '''))
+    c = load_campaign(p)
+    f = [c.factors(i) for i in range(3)]
+    assert [x["wind.profile"] for x in f] == ["A", "B", "A"]
+    assert all(x["parafoil.h0"] == pytest.approx(x["upwind"] * 0.5 + i) for i, x in enumerate(f))

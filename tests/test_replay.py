@@ -19,9 +19,10 @@ from fmpy import read_model_description
 
 from parafoil_cosim.models import dynamics
 from parafoil_cosim.orchestration.cli import main
+from parafoil_cosim.orchestration.scenarios import SCENARIOS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = ROOT / "orchestration" / "scenarios"
+SCENARIOS = SCENARIOS_DIR          # the built-in scenarios as installed (a copy of orchestration/scenarios/)
 SYSTEM_FILE = ROOT / "orchestration" / "systems" / "default.toml"
 DATA = Path(__file__).resolve().parent / "data"
 # a short guided landing in wind B from 30 deg: the overrides the issue names

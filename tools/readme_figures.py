@@ -70,10 +70,28 @@ def vehicle() -> str:
         rates = "0" if da == 0.0 else f"{_deg(t.turn_rate, 2)} / {_deg(t.r_p, 2)} deg/s"
         lines.append(f"| {label} | {_deg(t.alpha_p)} deg ({stall}) | {_deg(t.gamma)} deg | "
                      f"{t.airspeed:.1f} m/s | {rates} | {'yes' if t.stable else 'no'} |")
+    lo, hi = _turn_fold()
+    lines += ["", "At zero brake the pre-stall glide is the only trim (the strong nose-down post-stall pitching",
+              "moment of the construction removes the deep-stall branch), so the vehicle recovers to the",
+              f"glide when a turn ends; between `delta_a` of {lo:.3f} and {hi:.3f} the pre-stall turn branch",
+              "folds and the turn goes post-stall, as the seed describes."]
     ld_tables, ld_linear = _lift_to_drag()
     lines += ["", f"Known differences from the seed: the tables' L/D peaks at {ld_tables:.2f} (the seed's Fig. 2 "
                   f"near 3.5; the linear model alone peaks at {ld_linear:.2f} before the stall blend cuts it)."]
     return "\n".join(lines) + "\n"
+
+
+def _turn_fold(lo: float = 0.05, hi: float = 0.24, resolution: float = 0.005) -> tuple[float, float]:
+    """The delta_a interval (of width `resolution`) where the followed turn trim jumps from the
+    pre-stall branch to the post-stall one (angle of attack up by more than 5 deg)."""
+    a_lo = _trim(lo, 0.0).alpha_p
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        if _trim(mid, 0.0).alpha_p - a_lo > math.radians(5.0):
+            hi = mid
+        else:
+            lo = mid
+    return lo, hi
 
 
 def _lift_to_drag() -> tuple[float, float]:

@@ -23,7 +23,6 @@ import json
 import math
 import os
 import tempfile
-from datetime import timedelta
 from pathlib import Path
 
 import pytest
@@ -37,7 +36,10 @@ from parafoil_cosim.orchestration.cli import main
 DATA = Path(__file__).resolve().parent / "data"
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "orchestration" / "scenarios"
 VEHICLE = Path(components.__file__).resolve().parent / "data" / "toglia135.toml"
-FUZZ = settings(deadline=timedelta(seconds=30), suppress_health_check=[HealthCheck.too_slow], database=None,
+# The property is "no traceback", not speed: no per-example deadline (an example may build the
+# FMUs on a fresh machine). Derandomized: CI runs the same examples every time, so a failure
+# is reproducible; `--hypothesis-seed` or a local `derandomize=False` explores further.
+FUZZ = settings(deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow], database=None,
                 print_blob=True)
 
 

@@ -19,11 +19,12 @@ from fmpy import read_model_description
 
 from parafoil_cosim.models import dynamics
 from parafoil_cosim.orchestration.cli import main
+from parafoil_cosim.orchestration.runspec import SYSTEMS_DIR
 from parafoil_cosim.orchestration.scenarios import SCENARIOS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = SCENARIOS_DIR          # the built-in scenarios as installed (a copy of orchestration/scenarios/)
-SYSTEM_FILE = ROOT / "orchestration" / "systems" / "default.toml"
+SYSTEM_FILE = SYSTEMS_DIR / "default.toml"   # as installed
 DATA = Path(__file__).resolve().parent / "data"
 # a short guided landing in wind B from 30 deg: the overrides the issue names
 OVERRIDES = ["--set", "wind.profile=B", "--set", "wind.wind_from=30 deg", "--set", "parafoil.h0=40",

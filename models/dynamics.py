@@ -58,7 +58,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from . import eq4 as _eq4
 from .errors import ModelInputError
-from .numerics import inv, matmul
+from .numerics import inv, matmul, natural_cubic_spline
 from .vehicle import Vehicle
 
 if TYPE_CHECKING:                   # numpy only for the array-returning analysis helpers
@@ -117,6 +117,11 @@ class ModelParams:
     packed: tuple                 # one flat tuple of scalars and tables, in eq4's order
 
 
+def _splines(alpha, levels) -> tuple:
+    """Per brake level, the flat natural-cubic-spline coefficients of one table in alpha."""
+    return tuple(tuple(natural_cubic_spline(alpha, row)) for row in levels)
+
+
 def model_params(vehicle: Vehicle) -> ModelParams:
     """Precompute everything about a vehicle that does not change during a flight."""
     v = vehicle
@@ -144,9 +149,9 @@ def model_params(vehicle: Vehicle) -> ModelParams:
         v.Cl_beta, v.Cl_p, v.Cl_r, v.Cl_da, v.Cm_q, v.Cn_beta, v.Cn_p, v.Cn_r, v.Cn_da,
         *(float(e) for row in Ibi for e in row),
         float(Kb[0][0]), float(Kb[0][1]), float(Kb[0][2]), float(Kb[1][1]), float(Kb[1][2]),
-        float(Kb[2][2]),
-        tuple(map(float, tb.alpha)), tuple(tuple(map(float, r)) for r in tb.CL),
-        tuple(tuple(map(float, r)) for r in tb.CD), tuple(tuple(map(float, r)) for r in tb.Cm),
+        float(Kb[2][2]), 1.0 if v.munk_moment else 0.0,
+        tuple(map(float, tb.alpha)), _splines(tb.alpha, tb.CL), _splines(tb.alpha, tb.CD),
+        _splines(tb.alpha, tb.Cm),
     )
     return ModelParams(vehicle=v, packed=packed)
 

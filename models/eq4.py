@@ -104,16 +104,17 @@ def canopy_aero(qS: cython.double, hV: cython.double, ua: cython.double, wa: cyt
 
 @cython.cfunc
 @cython.inline
-def _lerp_table(t0: tuple, t1: tuple, i: cython.Py_ssize_t, fa: cython.double,
-                fs: cython.double) -> cython.double:
-    """Bilinear in (alpha knot i, fraction fa) and (brake level, fraction fs)."""
-    a0: cython.double = t0[i]
-    a1: cython.double = t0[i + 1]
-    b0: cython.double = t1[i]
-    b1: cython.double = t1[i + 1]
-    lo = a0 + fa * (a1 - a0)
-    hi = b0 + fa * (b1 - b0)
-    return lo + fs * (hi - lo)
+def _table(tc: tuple, j: cython.Py_ssize_t, t, w0, w1, w2):
+    """A coefficient table at (alpha, delta_s): a cubic spline piece in alpha on each of the
+    three brake levels (coefficients from offset j of each level, t = alpha - knot),
+    blended by the quadratic Lagrange weights w of delta_s through the levels 0, 0.5, 1."""
+    c0: tuple = tc[0]
+    c1: tuple = tc[1]
+    c2: tuple = tc[2]
+    s0 = c0[j] + t * (c0[j + 1] + t * (c0[j + 2] + t * c0[j + 3]))
+    s1 = c1[j] + t * (c1[j + 1] + t * (c1[j + 2] + t * c1[j + 3]))
+    s2 = c2[j] + t * (c2[j + 1] + t * (c2[j + 2] + t * c2[j + 3]))
+    return w0 * s0 + w1 * s1 + w2 * s2
 
 
 def evaluate(x, u, packed, what):
@@ -154,7 +155,7 @@ def evaluate(x, u, packed, what):
     Ibi10: cython.double; Ibi11: cython.double; Ibi12: cython.double
     Ibi20: cython.double; Ibi21: cython.double; Ibi22: cython.double
     Kb00: cython.double; Kb01: cython.double; Kb02: cython.double
-    Kb11: cython.double; Kb12: cython.double; Kb22: cython.double
+    Kb11: cython.double; Kb12: cython.double; Kb22: cython.double; K_munk: cython.double
     alpha_f: cython.double; ds_f: cython.double; ar: cython.double
     i: cython.Py_ssize_t; k: cython.Py_ssize_t; n: cython.Py_ssize_t
 
@@ -165,7 +166,7 @@ def evaluate(x, u, packed, what):
      CDS_b, S_p, span, chord, K_yaw, C_yaw, CL_da, CD_da, Cm_da, CY_beta, CY_r, CY_da,
      Cl_beta, Cl_p, Cl_r, Cl_da, Cm_q, Cn_beta, Cn_p, Cn_r, Cn_da,
      Ibi00, Ibi01, Ibi02, Ibi10, Ibi11, Ibi12, Ibi20, Ibi21, Ibi22,
-     Kb00, Kb01, Kb02, Kb11, Kb12, Kb22,
+     Kb00, Kb01, Kb02, Kb11, Kb12, Kb22, K_munk,
      t_alpha, t_CL, t_CD, t_Cm) = packed
     g0: cython.double = G0
     two_pi: cython.double = TWO_PI
@@ -215,33 +216,33 @@ def evaluate(x, u, packed, what):
     V = sqrt(ua * ua + va * va + wa * wa)
     alpha = atan2(wa, ua)
     beta = asin(va / V) if _re(V) > 0.0 else 0.0 * V
-    # table lookup: alpha (clamped to the table), delta_s piecewise linear in 3 levels
+    # table lookup: natural cubic splines in alpha (clamped to the table's ends), quadratic
+    # in delta_s through the three brake levels: C2 in alpha and smooth in delta_s, so trims,
+    # eigenvalues and their crossings do not depend on where the knots lie
     ar = _re(alpha)
     n = len(t_alpha)
     ta_lo: cython.double = t_alpha[0]
     ta_hi: cython.double = t_alpha[n - 1]
     if ar <= ta_lo:
         i = 0
-        alpha_f = 0.0 * alpha
+        alpha_t = 0.0 * alpha
     elif ar >= ta_hi:
         i = n - 2
-        alpha_f = 1.0 + 0.0 * alpha
+        ta0: cython.double = t_alpha[i]
+        alpha_t = (ta_hi - ta0) + 0.0 * alpha
     else:
         # (a NaN alpha lands here too: keep the index inside the table, the NaN propagates
         # to the derivatives and the integrator reports a non-finite state)
         i = min(max(bisect.bisect_right(t_alpha, ar) - 1, 0), n - 2)
-        ta0: cython.double = t_alpha[i]
-        ta1: cython.double = t_alpha[i + 1]
-        alpha_f = (alpha - ta0) / (ta1 - ta0)
-    if _re(ds) <= 0.5:
-        k = 0
-        ds_f = 2.0 * ds
-    else:
-        k = 1
-        ds_f = 2.0 * ds - 1.0
-    CL = _lerp_table(t_CL[k], t_CL[k + 1], i, alpha_f, ds_f)
-    CD = _lerp_table(t_CD[k], t_CD[k + 1], i, alpha_f, ds_f)
-    Cm = _lerp_table(t_Cm[k], t_Cm[k + 1], i, alpha_f, ds_f)
+        ta0 = t_alpha[i]
+        alpha_t = alpha - ta0
+    j = 4 * i
+    ds_w0 = 2.0 * (ds - 0.5) * (ds - 1.0)
+    ds_w1 = -4.0 * ds * (ds - 1.0)
+    ds_w2 = 2.0 * ds * (ds - 0.5)
+    CL = _table(t_CL, j, alpha_t, ds_w0, ds_w1, ds_w2)
+    CD = _table(t_CD, j, alpha_t, ds_w0, ds_w1, ds_w2)
+    Cm = _table(t_Cm, j, alpha_t, ds_w0, ds_w1, ds_w2)
     dabs = fabs(da)
     hrs = 0.5 * rho * S_p
     qS = hrs * V * V
@@ -308,6 +309,12 @@ def evaluate(x, u, packed, what):
     B9 = MAx - (qp * hz - rp * hy) - tau * p13
     B10 = MAy - (rp * hx - pp * hz) - tau * p23
     B11 = MAz - (pp * hy - qp * hx) - tau * p33
+    if K_munk != 0.0:
+        # Munk moment of the apparent mass, -v x (M_F v) (Kirchhoff's equations): the
+        # pitch part (M_C - M_A) u w turns the nose up, away from the wind
+        B9 = B9 + K_munk * (M2 - M3) * vr * wr
+        B10 = B10 + K_munk * (M3 - M1) * ur * wr
+        B11 = B11 + K_munk * (M1 - M2) * ur * vr
 
     if what != MATRICES:
         # ---- eq. 4 by block elimination (see the module docstring) -------------------------

@@ -828,3 +828,38 @@ def _qrsolv_givens(fac: _Factor, diag: list, qtb: list):
         x[ipvt[j]] = wa[j]
     low = [[r[j][i] for j in range(i)] + [sdiag[i]] for i in range(n)]
     return x, low
+
+
+def natural_cubic_spline(x: Sequence[float], y: Sequence[float]) -> list:
+    """Coefficients of the natural cubic spline through (x_i, y_i), x strictly increasing.
+
+    Returns one flat list [a_0, b_0, c_0, d_0, a_1, ...] with, on [x_i, x_{i+1}],
+    s(x) = a_i + b_i t + c_i t^2 + d_i t^3, t = x - x_i. The spline is C2 (value, slope and
+    curvature continuous at every knot) with zero curvature at both ends; the tridiagonal
+    system for the knot curvatures is solved by the Thomas algorithm (diagonally dominant,
+    so no pivoting is needed).
+    """
+    n = len(x)
+    if n != len(y) or n < 2:
+        raise ValueError(f"a spline needs at least 2 points and as many y as x, got {n} x and {len(y)} y")
+    h = [x[i + 1] - x[i] for i in range(n - 1)]
+    if min(h) <= 0.0:
+        raise ValueError("spline knots must be strictly increasing")
+    # curvatures M_i (M_0 = M_{n-1} = 0): h_{i-1} M_{i-1} + 2 (h_{i-1} + h_i) M_i + h_i M_{i+1} = r_i
+    m = [0.0] * n
+    if n > 2:
+        diag = [2.0 * (h[i - 1] + h[i]) for i in range(1, n - 1)]
+        rhs = [6.0 * ((y[i + 1] - y[i]) / h[i] - (y[i] - y[i - 1]) / h[i - 1]) for i in range(1, n - 1)]
+        for k in range(1, n - 2):                  # forward elimination; sub = h[k], super = h[k]
+            w = h[k] / diag[k - 1]
+            diag[k] -= w * h[k]
+            rhs[k] -= w * rhs[k - 1]
+        m[n - 2] = rhs[-1] / diag[-1]
+        for k in range(n - 4, -1, -1):
+            m[k + 1] = (rhs[k] - h[k + 1] * m[k + 2]) / diag[k]
+    out = []
+    for i in range(n - 1):
+        hi = h[i]
+        out += [float(y[i]), (y[i + 1] - y[i]) / hi - hi * (2.0 * m[i] + m[i + 1]) / 6.0,
+                0.5 * m[i], (m[i + 1] - m[i]) / (6.0 * hi)]
+    return out

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 from .dynamics import (G0, IDX, ModelParams, _rhs_complex, _rhs_real, check_inputs,
                        model_params, solve_system_tuple)
 from .errors import ModelInputError
-from .numerics import eigvals, least_squares_lm
+from .numerics import eigvals, least_squares_lm, natural_cubic_spline
 from .vehicle import Vehicle
 
 if TYPE_CHECKING:
@@ -231,12 +231,29 @@ def _analyse(z, u, params: ModelParams, residual: float) -> TrimResult:
 
 
 def _stall_angle(params: ModelParams) -> float:
-    """Angle of attack of the zero-brake stall: the first CL maximum above zero alpha [rad]."""
-    t = params.vehicle.tables
-    cl = t.CL[0]
-    for i in range(1, len(cl) - 1):
-        if t.alpha[i] > 0.0 and cl[i] >= cl[i - 1] and cl[i] > cl[i + 1]:
-            return t.alpha[i]
+    """Angle of attack of the zero-brake stall [rad]: the first maximum of CL above zero
+    alpha, on the spline the model flies (to 0.001 of a knot interval)."""
+    return stall_angle(params.vehicle)
+
+
+@functools.lru_cache(maxsize=64)
+def stall_angle(vehicle: Vehicle) -> float:
+    """The zero-brake stall angle [rad] of a vehicle (see `_stall_angle`)."""
+    t = vehicle.tables
+    coef = natural_cubic_spline(t.alpha, t.CL[0])
+    for i in range(len(t.alpha) - 1):
+        if t.alpha[i + 1] <= 0.0:
+            continue
+        b, c, d = coef[4 * i + 1], coef[4 * i + 2], coef[4 * i + 3]
+        h = t.alpha[i + 1] - t.alpha[i]
+        # the slope b + 2 c x + 3 d x^2 turns from positive to non-positive inside the piece
+        prev = b + 2 * c * max(0.0, -t.alpha[i]) + 3 * d * max(0.0, -t.alpha[i]) ** 2
+        for k in range(1, 1001):
+            x = h * k / 1000
+            slope = b + 2 * c * x + 3 * d * x * x
+            if prev > 0.0 >= slope:
+                return t.alpha[i] + x
+            prev = slope
     return t.alpha[-1]
 
 

@@ -139,6 +139,9 @@ class Vehicle:
     Cn_r: float
     Cn_da: float
     tables: AeroTables
+    # whether the canopy moment includes the Munk moment of the apparent mass, -v x (M_F v);
+    # off when the static Cm table is taken to contain it already
+    munk_moment: bool = False
     sources: Mapping[str, str] = field(default_factory=dict, compare=False, repr=False)
 
     # ----- derived -----------------------------------------------------------------
@@ -276,6 +279,20 @@ def _tables(doc) -> AeroTables:
     return AeroTables(alpha=tuple(a * _DEG for a in alpha), delta_s=(0.0, 0.5, 1.0), **out)
 
 
+def _munk(doc) -> bool:
+    """The optional 'apparent_mass.munk_moment' switch (default: off)."""
+    am = doc.get("apparent_mass", {})
+    if not isinstance(am, Mapping) or "munk_moment" not in am:
+        return False
+    entry = am["munk_moment"]
+    if not isinstance(entry, Mapping) or not isinstance(entry.get("value"), bool):
+        raise VehicleFileError(f"vehicle file: field 'apparent_mass.munk_moment' = {entry!r}; expected "
+                               f"{{ value = true or false, source = \"...\" }}")
+    if not str(entry.get("source", "")).strip():
+        raise VehicleFileError("vehicle file: field 'apparent_mass.munk_moment' has no source")
+    return entry["value"]
+
+
 def vehicle_from_dict(doc: Mapping[str, Any]) -> Vehicle:
     """Build and validate a Vehicle from the parsed TOML document."""
     v = {k: _field(doc, k) for k in _FIELDS}
@@ -296,7 +313,7 @@ def vehicle_from_dict(doc: Mapping[str, Any]) -> Vehicle:
         r_pa=v["canopy.r_pa"], V_air=v["canopy.enclosed_volume"], mu=v["canopy.rigging_angle"],
         K_yaw=v["joint.yaw_stiffness"], C_yaw=v["joint.yaw_damping"],
         **{k.split(".")[1]: v[k] for k in _FIELDS if k.startswith("aero.")},
-        tables=tables, sources=sources)
+        tables=tables, munk_moment=_munk(doc), sources=sources)
 
 
 def read_vehicle_document(path: str | Path) -> dict:

@@ -137,7 +137,8 @@ def test_eigvals_of_the_trim_jacobians_match_lapack_to_1e_12():
         assert _match(lam, ref) < 1e-12 * np.linalg.norm(J, 1)
         neutral = [e for e in lam if abs(e) < T.NEUTRAL_TOL]
         assert len(neutral) == np.sum(np.abs(ref) < T.NEUTRAL_TOL) >= 1
-        assert max(abs(e) for e in neutral) < 1e-13       # far below NEUTRAL_TOL
+        # a double zero splits by about sqrt(machine eps x |J|) in a turn; still far below NEUTRAL_TOL
+        assert max(abs(e) for e in neutral) < 1e-9
 
 
 def test_eigvals_refuses_bad_matrices():
@@ -266,41 +267,30 @@ def test_levenberg_marquardt_refuses_what_it_cannot_start():
         N.least_squares_lm(lambda x: [math.nan], lambda x: [[1.0]], [1.0])
 
 
-# ----- trims against today's solver ------------------------------------------------------------
+# ----- trims against scipy's solver ----------------------------------------------------------
 
-# trim(delta_a, delta_s, mu = 9 deg) of the default vehicle by the scipy/numpy solver this module
-# replaced: alpha_p [rad], turn rate [rad/s], airspeed [m/s], largest real part of an eigenvalue
-# [1/s] (every one stable)
-TODAY = [
-    (0.0, 0.0, 0.15392036203616, -6.760519988213459e-23, 12.530700415128138, -0.21392953536502923),
-    (0.0, 0.5, 0.4730737792160984, 3.191903236293618e-30, 10.646780757065661, -0.38842896733973165),
-    (0.0, 1.0, 0.5480639923868393, 4.9774930500190864e-30, 9.78794903719526, -0.3442043590733008),
-    (0.05, 0.0, 0.18009935090067836, 0.07626090145676043, 12.166563106071909, -0.2597125905512184),
-    (0.05, 0.5, 0.49201682709048405, 0.06266634944820619, 10.362528528610799, -0.37579986889653516),
-    (0.05, 1.0, 0.5624849454167872, 0.05779924736635119, 9.59150814304575, -0.3360968674720315),
-    (0.12, 0.0, 0.4312439194729378, 0.1604654458366118, 11.055736295237947, -0.4120197196701909),
-    (0.12, 0.5, 0.516301001997412, 0.14497805617906387, 10.03728873334162, -0.362605225898716),
-    (0.12, 1.0, 0.5815349001058294, 0.1347894990126876, 9.357365648726864, -0.32812759937959046),
-    (0.24, 0.0, 0.48264028750382965, 0.29771301006766265, 10.42754835453087, -0.3845085622778841),
-    (0.24, 0.5, 0.5525463607254485, 0.27420219134792534, 9.623571529641449, -0.34705759860983565),
-    (0.24, 1.0, 0.6106424094355587, 0.2574872861943291, 9.045885052384888, -0.32163206234094255),
-]
+CONTROLS = [(da, ds) for da in (0.0, 0.05, 0.12, 0.24) for ds in (0.0, 0.5, 1.0)]
 
 
-@pytest.mark.parametrize("da, ds, alpha, rate, airspeed, lam_max", TODAY)
-def test_trims_equal_todays(da, ds, alpha, rate, airspeed, lam_max):
+@pytest.mark.parametrize("da, ds", CONTROLS)
+def test_trims_equal_scipys(da, ds):
+    """The plain-Python trim is the root scipy's least_squares(method="lm") converges to from a
+    start 1e-3 away, to 1e-8; its verdict and modes are numpy's eigenvalues of the same
+    Jacobian."""
     tr = T.trim(da, ds, mu=MU9)
-    assert tr.residual < 1e-10 and tr.stable
-    assert tr.alpha_p == pytest.approx(alpha, rel=1e-8)
-    assert tr.turn_rate == pytest.approx(rate, rel=1e-8, abs=1e-14)
-    assert tr.airspeed == pytest.approx(airspeed, rel=1e-8)
-    assert max(tr.eigenvalues.real) == pytest.approx(lam_max, rel=1e-8)
-    # the verdict and the modes on numpy's eigenvalues of the same Jacobian
+    assert tr.residual < 1e-10
     P = model_params(default_vehicle().with_rigging(MU9))
-    J = T.reduced_jacobian(tr.z, (da, ds, 0.0, 0.0, 0.0, 1.225), P)
+    u = (da, ds, 0.0, 0.0, 0.0, 1.225)
+    z0 = np.array(tr.z) + 1e-3 * np.cos(np.arange(14.0))
+    z0[T.REDUCED_NAMES.index("dpsi")] = tr.z[T.REDUCED_NAMES.index("dpsi")]
+    z_ref, r_ref = _scipy_solve(u, P, z0)
+    assert r_ref < 1e-10
+    np.testing.assert_allclose(tr.z, z_ref, rtol=1e-8, atol=1e-10)
+    J = T.reduced_jacobian(tr.z, u, P)
     ref = np.linalg.eigvals(J)
     modes = np.sort_complex(ref[np.abs(ref) >= T.NEUTRAL_TOL])
-    np.testing.assert_allclose(tr.eigenvalues, modes, rtol=1e-8)
+    np.testing.assert_allclose(tr.eigenvalues, modes, rtol=1e-8, atol=1e-12)
+    assert tr.stable == bool(np.all(modes.real < 0.0))
     assert len(tr.neutral_eigenvalues) == np.sum(np.abs(ref) < T.NEUTRAL_TOL)
 
 

@@ -22,9 +22,11 @@ model code, then linearised:
   error; outer closed: psi_cmd -> psi_p (mode 2).
 
 Operating points come from `control.find_operating_point` started at the plant's trim
-(`models.trim`): positions, heading and the neutral dpsi held, the reduced derivatives
-constrained to zero (the redundant one, r_b_dot, identically zero for an axisymmetric
-payload, left out; chosen from the left null vector in general). `control.linearize`
+(`models.trim`): positions and heading held, the reduced derivatives constrained to zero.
+On a free joint (no yaw stiffness) dpsi is neutral and held too, and the redundant
+equation, r_b_dot, identically zero for an axisymmetric payload, is left out (chosen from
+the left null vector in general); with a yaw spring at the joint dpsi is solved for like
+every other state and every equation is kept. `control.linearize`
 takes forward differences; it is called with +eps and -eps and the two averaged (a
 central difference). That also gives the describing-function linearisation of the
 |delta_a| terms of the brake model at the symmetric glide, where delta_a = 0 sits on
@@ -220,21 +222,28 @@ def linearize_central(sys, x, u, eps: float = 1e-6):
 
 # ----- operating points ---------------------------------------------------------------------
 
-def redundant_reduced_equation(tr: TrimResult, vehicle: Vehicle) -> int:
-    """Index (in REDUCED_NAMES) of the reduced equation implied by the others: the largest
-    entry of the left null vector of dg/dz with the neutral dpsi column removed."""
+def redundant_reduced_equation(tr: TrimResult, vehicle: Vehicle, rel: float = 1e-12) -> int | None:
+    """Index (in REDUCED_NAMES) of the reduced equation implied by the others when dg/dz is
+    singular (no yaw stiffness at the joint: the payload's spin about its link is neutral):
+    the largest entry of the left null vector of dg/dz with the dpsi column removed. None
+    when dg/dz is regular (a yaw spring at the joint): then no equation is redundant."""
     J = reduced_jacobian(tr.z, (tr.delta_a, tr.delta_s, 0.0, 0.0, 0.0, tr.rho), model_params(vehicle))
+    sv = np.linalg.svd(J, compute_uv=False)
+    if sv[-1] > rel * sv[0]:
+        return None
     i_dpsi = REDUCED_NAMES.index("dpsi")
     U, s, _ = np.linalg.svd(np.delete(J, i_dpsi, axis=1))
     return int(np.argmax(np.abs(U[:, -1])))
 
 
-def operating_point(loop, x_guess, command: float, drop: int):
-    """Closed-loop operating point by `control.find_operating_point`: positions, heading and
-    dpsi held at the guess, the command input fixed, the reduced derivatives (but the
-    redundant one) zero. Returns (x, u)."""
+def operating_point(loop, x_guess, command: float, drop: int | None):
+    """Closed-loop operating point by `control.find_operating_point`: positions and heading
+    held at the guess, the command input fixed, the reduced derivatives zero. With `drop`
+    (the redundant equation of a free joint, `redundant_reduced_equation`) dpsi is held at
+    the guess as well and that equation left out; with None dpsi is solved for and every
+    equation kept. Returns (x, u)."""
     import control
-    ix = [HF["x_n"], HF["y_e"], HF["h"], HF["psi_p"], HF["dpsi"]]
+    ix = [HF["x_n"], HF["y_e"], HF["h"], HF["psi_p"]] + ([] if drop is None else [HF["dpsi"]])
     idx = [4 + j for j in range(14) if j != drop] + list(range(18, loop.nstates))   # + the observer
     with warnings.catch_warnings():
         # python-control 0.10.2 counts every output as a constraint in its degrees-of-freedom
@@ -1036,7 +1045,7 @@ def report_text(doc: dict) -> str:
          f"(ideal {o['design_closed_loop_bandwidth']:.3f}), DC gain {o['closed_loop_dc_gain']:.4f}",
          _zero_dynamics_text(z),
          f"    structural neutral modes: {z['structural']['count']} zero eigenvalues "
-         f"({', '.join(z['structural']['states'])}: position of C, heading, payload spin about its link)",
+         f"({', '.join(z['structural']['states'])}: {_neutral_meaning(z['structural']['states'])})",
          _zero_dynamics_text(doc["zero_dynamics_turn"], turn=True)]
     if "sampled" in doc:
         L += ["", "  sampled-data loop (controller at the communication step h, zero-order hold)",
@@ -1074,6 +1083,14 @@ def report_text(doc: dict) -> str:
              + (f"; the robustness runs are reported, not checked ({failed} of {len(rob)} fail; "
                 f"--mismatch FACTOR checks a mismatched loop)" if rob else ""))
     return "\n".join(L)
+
+
+def _neutral_meaning(states) -> str:
+    """What the named neutral states are: the position of C, the heading, the payload's spin."""
+    parts = [text for names, text in ((("x_n", "y_e", "h"), "position of C"), (("psi_p",), "heading"),
+                                      (("dpsi", "r_b"), "payload spin about its link (free joint)"))
+             if any(n in states for n in names)]
+    return ", ".join(parts) or "none"
 
 
 def _zero_dynamics_text(z: dict, turn: bool = False) -> str:

@@ -12,7 +12,10 @@ How `plot_flight` shows what it shows:
   parts are clipped at the axis and marked with their peak value, and the saturated
   intervals are shaded;
 * several runs (variants): the colour is the run, the line style the signal, and the
-  legend says which style is which signal.
+  legend says which style is which signal;
+* bank: on the seed's free joint (no yaw stiffness or damping at the joint) the payload's
+  yaw rate r_b is conserved, so it does not turn with the canopy and its bank swings at the
+  turn period; the panel says so (`FREE_JOINT_NOTE`) for the runs with a free joint.
 """
 
 from __future__ import annotations
@@ -156,6 +159,7 @@ def _mark_off_scale(ax, peaks, lo, hi, color, label, max_text: int = 12):
 # ----- the figure ---------------------------------------------------------------------------
 
 STYLE_WORDS = {"-": "solid", "--": "dashed", ":": "dotted"}
+FREE_JOINT_NOTE = "free joint (seed): payload yaw rate conserved; see README"
 
 
 def _title_lines(title: str, width: int = 160) -> str:
@@ -169,8 +173,12 @@ def _title_lines(title: str, width: int = 160) -> str:
     return "\n".join(lines)
 
 
-def plot_flight(results, path: Path, title: str = "") -> Path:
-    """One PNG with the key signals of one or more runs [(label, Result), ...]."""
+def plot_flight(results, path: Path, title: str = "", free_joint=()) -> Path:
+    """One PNG with the key signals of one or more runs [(label, Result), ...].
+
+    free_joint: per run, whether its plant has the seed's free joint (no yaw stiffness or
+    damping); the bank panel then carries `FREE_JOINT_NOTE` (naming the runs when only some
+    of several have it). Empty: not known, no note."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -273,6 +281,14 @@ def plot_flight(results, path: Path, title: str = "") -> Path:
             a.legend(handles=handles, fontsize=7, ncol=ncol, loc="upper center")
         else:
             a.legend(handles=handles, fontsize=8)
+    free = [label for (label, _), f in zip(results, free_joint) if f]
+    if free:
+        note = FREE_JOINT_NOTE
+        if several and len(free) < len(results):
+            note += f" ({'run' if len(free) == 1 else 'runs'} {', '.join(free)})"
+        ax[6].set_title("bank", pad=14)
+        ax[6].annotate(note, (0.5, 1.0), xycoords="axes fraction", xytext=(0, 3), textcoords="offset points",
+                       ha="center", va="bottom", fontsize=7)
     _heading_axis(ax[2])
     ax[0].set_aspect("equal", adjustable="datalim")
     if title:

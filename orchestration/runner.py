@@ -44,6 +44,19 @@ def title(spec: RunSpec) -> str:
     return text.replace("$", r"\$")
 
 
+def free_joint(spec: RunSpec) -> bool:
+    """Whether the run's plants all have the seed's free joint: no yaw stiffness and no yaw
+    damping between payload and canopy (their vehicle files, or the built-in vehicle)."""
+    from ..models.vehicle import default_vehicle, load_vehicle
+    plants = [inst for inst in spec.system.order if spec.system.components[inst] == "Parafoil9DOF"]
+    for inst in plants:
+        path = str(spec.value(f"{inst}.vehicle_file")).strip()
+        v = load_vehicle(path) if path else default_vehicle()
+        if v.K_yaw != 0.0 or v.C_yaw != 0.0:
+            return False
+    return bool(plants)
+
+
 def run_scenario(spec: RunSpec, out_dir, *, progress: bool | None = None, plots: bool = True,
                  recorded: dict | None = None, allow_changes: bool = False, replay_of: str | None = None,
                  warn=None) -> dict:
@@ -78,7 +91,7 @@ def run_scenario(spec: RunSpec, out_dir, *, progress: bool | None = None, plots:
         results.append((r.variant or "", res))
     if plots:
         from .plots import plot_flight
-        plot_flight(results, out_dir / "flight.png", title=title(spec))
+        plot_flight(results, out_dir / "flight.png", title=title(spec), free_joint=[free_joint(r) for r in runs])
     if spec.variants:
         top = {"scenario": spec.name, "step": spec.step, "backend": spec.backend, "run": spec.to_document(),
                "variants": summaries}

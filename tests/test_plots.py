@@ -241,3 +241,22 @@ def test_a_long_list_of_overrides_is_wrapped_in_the_title_never_cut():
     lines = text.split("\n")
     assert " ".join(lines[:-1]).replace("\n", " ") == f"landing with {overrides}"     # every override kept
     assert all(len(line) <= 160 for line in lines) and lines[-1].endswith("...")
+
+
+# ----- the free joint's note ----------------------------------------------------------------
+
+def _notes(ax) -> list:
+    return [a.get_text() for a in ax.texts if a.get_text().startswith("free joint")]
+
+
+def test_the_bank_panel_explains_the_free_joint_only_for_runs_that_have_one(tmp_path, figures):
+    t = np.arange(0.0, 20.0, 0.1)
+    run = _flight(t, D(15.0) * t, np.full(len(t), D(15.0)))
+    plots.plot_flight([("", run)], tmp_path / "a.png", free_joint=[True])
+    plots.plot_flight([("", run)], tmp_path / "b.png", free_joint=[False])
+    plots.plot_flight([("", run)], tmp_path / "c.png")
+    plots.plot_flight([("free", run), ("riser", run)], tmp_path / "d.png", free_joint=[True, False])
+    assert _notes(figures[0].axes[6]) == [plots.FREE_JOINT_NOTE]
+    assert "see README" in plots.FREE_JOINT_NOTE
+    assert _notes(figures[1].axes[6]) == _notes(figures[2].axes[6]) == []
+    assert _notes(figures[3].axes[6]) == [plots.FREE_JOINT_NOTE + " (run free)"]

@@ -49,8 +49,8 @@ def test_the_record_says_exactly_what_ran(tmp_path, capsys, monkeypatch):
     titles = []
     from parafoil_cosim.orchestration import plots
     real = plots.plot_flight
-    monkeypatch.setattr(plots, "plot_flight", lambda results, path, title="": titles.append(title) or
-                        real(results, path, title=title))
+    monkeypatch.setattr(plots, "plot_flight", lambda results, path, title="", **kw: titles.append(title) or
+                        real(results, path, title=title, **kw))
     rc, _out, err = cli(capsys, "run", "landing", *OVERRIDES, "--stop", "30", "--backend", "direct",
                         "--out", tmp_path / "a", "--no-progress")
     assert rc == 0 and err == []

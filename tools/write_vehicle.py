@@ -1,0 +1,104 @@
+"""Write fitted values into vehicle files, keeping every comment and every other line.
+
+Used by `tools/fit_vehicle.py --write`: the default vehicle file gets the fitted values
+(each with its bound and reason as its source) and tables resampled from the fitted
+construction; the riser-twist variant is the default with the joint's yaw spring and
+damper of `RISER_TWIST`.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from parafoil_cosim.models import aero_construction as ac
+from parafoil_cosim.models.vehicle import DATA_DIR, DEFAULT_VEHICLE_FILE
+
+RISER_TWIST_FILE = DATA_DIR / "toglia135-riser-twist.toml"
+
+# Montalvo & Costello (JGCD 2015) give 30 N m/rad and 10 N m s/rad for the twist of the
+# risers of a 90 kg cradle under an 8.8 m span canopy on 5.75 m lines. The restoring
+# moment of twisted lines grows with their tension (the weight carried) and the square of
+# their spread (the span), and falls with their length:
+#   K = 30 x (148 / 93.7) x (7.0 / 8.8)^2 x (5.75 / 7.5) = 23.1 N m/rad;
+# the damping keeps their damping ratio C / (2 sqrt(K I_zz)) with the payloads' yaw
+# inertias (6.24 there, 5.625 kg m^2 here): C = 10 sqrt(23.1 x 5.625 / (30 x 6.24)) = 8.3.
+RISER_TWIST = {
+    "yaw_stiffness": (23.1, "N m/rad",
+                      "Montalvo & Costello 2015 (30 N m/rad, 90 kg cradle, 8.8 m span, 5.75 m lines) "
+                      "scaled by weight x span^2 / line length to 148 kg, 7 m, 7.5 m"),
+    "yaw_damping": (8.3, "N m s/rad",
+                    "Montalvo & Costello 2015 (10 N m s/rad) at their damping ratio 0.365 with this "
+                    "payload's yaw inertia and the scaled stiffness"),
+}
+
+
+def _entry(name: str, value, unit: str, source: str) -> str:
+    return f'{name} = {{ value = {value!r}, unit = "{unit}", source = "{source}" }}'
+
+
+def _replace_line(text: str, section: str, name: str, line: str) -> str:
+    """Replace the line `name = {...}` inside [section] (up to the next section header)."""
+    head = re.search(rf"^\[{re.escape(section)}\]\s*$", text, flags=re.M)
+    if head is None:
+        raise KeyError(f"no section [{section}]")
+    nxt = re.search(r"^\[", text[head.end():], flags=re.M)
+    end = head.end() + (nxt.start() if nxt else len(text) - head.end())
+    body = text[head.end():end]
+    new, n = re.subn(rf"^{re.escape(name)} = \{{.*\}}[ \t]*$", line, body, count=1, flags=re.M)
+    if n != 1:
+        raise KeyError(f"no field {name} in [{section}]")
+    return text[:head.end()] + new + text[end:]
+
+
+def _replace_tables(text: str, k: dict, source: str) -> str:
+    start = text.index("[aero.tables]")
+    return text[:start] + ac.toml_tables(k, source)
+
+
+def write_default(doc: dict, values: dict, path: Path = DEFAULT_VEHICLE_FILE, free=None) -> None:
+    """Write `values` ({"construction.X" or "aero.X": value}) of the fitted document."""
+    from fit_vehicle import FREE
+    bounds = {f.path: f for f in (free or FREE)}
+    text = path.read_text(encoding="utf-8")
+    for p, v in values.items():
+        sec, name = p.split(".")
+        if sec == "ratio" or p not in bounds and p != "aero.Cl_da":
+            continue
+        if p == "aero.Cl_da":
+            f = bounds["ratio.Cl_da"]
+            src = (f"FIT (tools/fit_vehicle.py): Cl_da / Cn_da = {values['ratio.Cl_da']:.4f} within "
+                   f"[{f.lo:g}, {f.hi:g}]: {f.why}")
+            line = _entry(name, round(float(v), 6), doc["aero"][name]["unit"], src)
+            text = _replace_line(text, "aero", name, line)
+            continue
+        entry = doc["aero"]["construction"][name] if sec == "construction" else doc["aero"][name]
+        f = bounds[p]
+        src = f"FIT (tools/fit_vehicle.py) within [{f.lo:g}, {f.hi:g}]: {f.why}"
+        line = _entry(name, round(float(v), 5), entry["unit"], src)
+        text = _replace_line(text, "aero.construction" if sec == "construction" else "aero", name, line)
+    k = {n: float(e["value"]) for n, e in doc["aero"]["construction"].items()}
+    text = _replace_tables(text, {n: (round(values.get(f"construction.{n}", v), 5)) for n, v in k.items()},
+                           "our construction: models/aero_construction.py with the [aero.construction] "
+                           "values above, sampled every degree")
+    path.write_text(text, encoding="utf-8")
+    write_riser_twist(path)
+
+
+def write_riser_twist(default: Path = DEFAULT_VEHICLE_FILE, out: Path = RISER_TWIST_FILE) -> None:
+    """The default vehicle with the riser-twist spring and damper at the joint."""
+    text = default.read_text(encoding="utf-8")
+    text = re.sub(r'^name = ".*"$', 'name = "toglia-135-riser-twist"', text, count=1, flags=re.M)
+    text = re.sub(r'^description = "(.*)"$',
+                  r'description = "\1; riser twist resists the payload yaw relative to the canopy"',
+                  text, count=1, flags=re.M)
+    for name, (v, unit, src) in RISER_TWIST.items():
+        text = _replace_line(text, "joint", name, _entry(name, v, unit, src))
+    text = ("# Generated by tools/write_vehicle.py from toglia135.toml: the same vehicle with the\n"
+            "# riser twist of the joint (yaw spring and damper); edit the default, not this file.\n" + text)
+    out.write_text(text, encoding="utf-8")
+
+
+if __name__ == "__main__":
+    write_riser_twist()
+    print(f"wrote {RISER_TWIST_FILE}")

@@ -61,7 +61,7 @@ sink rate w_s of `LandingConfig` (``LandingConfig.calibrated`` takes them from t
 vehicle's trim). With airspeed/sink_rate None they are measured instead, |V_c,h - W_h| and
 w_c - W_d, low-pass filtered with `performance_filter_time` (for a plant whose glide is
 not the trimmed one; with the default vehicle the measurement misleads: in and shortly
-after every saturated turn the canopy is post-stall, 7.8 m/s and 7.3 m/s sink, and
+after every saturated turn the canopy flies slower and sinks faster than in the glide, and
 recovers a few seconds later). The filter always runs, so its state is always defined.
 Floors: V_a >= 0.5 m/s, w_s >= 0.1 m/s, planned ground speeds >= 0.3 m/s (a wind stronger
 than the airspeed makes upwind legs impossible; the plan then asks for huge heights and
@@ -90,10 +90,11 @@ course = lambda + s (pi/2 + atan(k_orbit (rho - R)/R)); a desired ground course 
 becomes a heading by the wind triangle, psi = chi - asin(W_perp / V_a).
 
 Known limitation: the pattern assumes a vehicle that turns tightly compared with the
-pattern (the seed's gains saturate the brake in every large turn: U-turn diameter 48 m).
+pattern (the seed's gains saturate the brake in every large turn).
 With a slow-turning configuration (e.g. the controller's r_cmd_max = 5 deg/s, which keeps
-the canopy pre-stall: U-turn 31 s, diameter 250 m) the upwind cases still land within
-40 m, but starts that need large heading changes near the target circle around and miss.
+the canopy pre-stall and makes the U-turn several times wider) the upwind cases still
+land close, but starts that need large heading changes near the target circle around and
+miss.
 """
 
 from __future__ import annotations
@@ -368,12 +369,12 @@ class LandingConfig:
     target_n, target_e: landing point [m]. touchdown_height: end of the run [m], 9.1 m in
     the NASA study (its simulator's 30 ft stop).
     airspeed, sink_rate: straight-glide horizontal airspeed and sink rate the legs are
-    planned with [m/s] (defaults: the default vehicle's trimmed glide at sea level, 11.75 and
-    4.36 m/s; `calibrated` takes them from the onboard vehicle's trim); None: measured from
+    planned with [m/s] (defaults: the default vehicle's trimmed glide at sea level;
+    `calibrated` takes them from the onboard vehicle's trim); None: measured from
     the state and the wind estimate, filtered (module docstring).
     uturn_time [s], uturn_overshoot [m], uturn_height_loss [m]: the vehicle's U-turn
-    (`calibrate_uturn`; defaults measured for the default vehicle under the seed's gains:
-    10.0 s, 45 m, 82 m, diameter 48 m). pattern_offset: lateral offset of the downwind leg
+    (`calibrate_uturn`; defaults: that measurement for the default vehicle under the seed's
+    gains, held to it by a test). pattern_offset: lateral offset of the downwind leg
     from the final line [m], about the U-turn diameter.
     pattern_side: +1 right-hand, -1 left-hand, 0 the side the vehicle starts on.
     loiter_radius: ENERGY orbit radius [m] (the ground circle at the downwind side needs a
@@ -393,7 +394,7 @@ class LandingConfig:
     (an S-turn reversal saturates the brake and the canopy needs a few seconds to recover
     from the stall). s_turn_start_excess, s_turn_end_excess: the S-turns start when the
     height above the straight glide to the target exceeds the first and stop below the
-    second [m] (hysteresis; one reversal costs about 10-20 m with the default vehicle).
+    second [m] (hysteresis; one reversal costs a few tens of metres of height).
     gate_angle: half width, seen from the orbit centre, of the ENERGY exit
     gate at E [rad]. performance_filter_time: time constant of the V_a, w_s filter [s].
     wind_correction: aim ground tracks (True) or headings (False).
@@ -402,12 +403,12 @@ class LandingConfig:
     target_n: float = 0.0
     target_e: float = 0.0
     touchdown_height: float = 9.1
-    airspeed: Optional[float] = 11.75
-    sink_rate: Optional[float] = 4.36
-    uturn_time: float = 10.0
-    uturn_overshoot: float = 45.0
-    uturn_height_loss: float = 82.0
-    pattern_offset: float = 48.0
+    airspeed: Optional[float] = 10.74
+    sink_rate: Optional[float] = 3.31
+    uturn_time: float = 10.8
+    uturn_overshoot: float = 36.0
+    uturn_height_loss: float = 57.0
+    pattern_offset: float = 60.0
     pattern_side: int = 0
     capture_radius: float = 30.0
     loiter_radius: float = 60.0

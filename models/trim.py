@@ -24,6 +24,7 @@ when called.
 
 from __future__ import annotations
 
+import bisect
 import copy
 import functools
 import math
@@ -163,7 +164,7 @@ class TrimResult:
 
     @property
     def post_stall(self) -> bool:
-        """True above the stall angle of the zero-brake table (CL maximum)."""
+        """True above the zero-brake stall angle (the lift curve's break, `stall_angle`)."""
         return self._post_stall
 
     def state_list(self, x_n=0.0, y_e=0.0, h=1000.0, psi_p=0.0) -> list:
@@ -231,29 +232,35 @@ def _analyse(z, u, params: ModelParams, residual: float) -> TrimResult:
 
 
 def _stall_angle(params: ModelParams) -> float:
-    """Angle of attack of the zero-brake stall [rad]: the first maximum of CL above zero
-    alpha, on the spline the model flies (to 0.001 of a knot interval)."""
+    """Angle of attack of the zero-brake stall [rad] (see `stall_angle`)."""
     return stall_angle(params.vehicle)
 
 
 @functools.lru_cache(maxsize=64)
 def stall_angle(vehicle: Vehicle) -> float:
-    """The zero-brake stall angle [rad] of a vehicle (see `_stall_angle`)."""
+    """The zero-brake stall angle of a vehicle [rad]: where the lift curve breaks, i.e. the
+    first angle above the steepest point of the attached-flow lift curve (searched from 0 to
+    30 deg) at which the slope dCL/dalpha has fallen to half its steepest value. On a lift
+    curve that falls past its maximum this lies a little before the CL maximum; on the soft
+    stall of a low-aspect-ratio canopy, whose lift keeps rising slowly once the flow has
+    separated, it is where the separation takes the lift off its attached-flow line. Read
+    on the spline the model flies, every 0.01 deg."""
     t = vehicle.tables
     coef = natural_cubic_spline(t.alpha, t.CL[0])
-    for i in range(len(t.alpha) - 1):
-        if t.alpha[i + 1] <= 0.0:
-            continue
-        b, c, d = coef[4 * i + 1], coef[4 * i + 2], coef[4 * i + 3]
-        h = t.alpha[i + 1] - t.alpha[i]
-        # the slope b + 2 c x + 3 d x^2 turns from positive to non-positive inside the piece
-        prev = b + 2 * c * max(0.0, -t.alpha[i]) + 3 * d * max(0.0, -t.alpha[i]) ** 2
-        for k in range(1, 1001):
-            x = h * k / 1000
-            slope = b + 2 * c * x + 3 * d * x * x
-            if prev > 0.0 >= slope:
-                return t.alpha[i] + x
-            prev = slope
+    n = len(t.alpha)
+
+    def slope(a):
+        i = min(max(bisect.bisect_right(t.alpha, a) - 1, 0), n - 2)
+        x = a - t.alpha[i]
+        return coef[4 * i + 1] + 2.0 * coef[4 * i + 2] * x + 3.0 * coef[4 * i + 3] * x * x
+
+    step = math.radians(0.01)
+    grid = [k * step for k in range(int(math.radians(30.0) / step) + 1)]
+    slopes = [slope(a) for a in grid]
+    k_max = max(range(len(grid)), key=slopes.__getitem__)
+    for k in range(k_max, len(grid)):
+        if slopes[k] <= 0.5 * slopes[k_max]:
+            return grid[k]
     return t.alpha[-1]
 
 

@@ -94,8 +94,8 @@ def test_rk4_keeps_fourth_order_in_flight_through_table_knots(vehicle, glide):
             x = integrate_step(x, u, params, k * h, h)
         return np.array(x)
 
-    ref = run(0.0025)
-    e = [np.max(np.abs(run(h) - ref)) for h in (0.08, 0.04, 0.02)]
+    ref = run(0.00125)
+    e = [np.max(np.abs(run(h) - ref)) for h in (0.04, 0.02, 0.01)]
     assert e[0] / e[1] == pytest.approx(16.0, rel=0.3)
     assert e[1] / e[2] == pytest.approx(16.0, rel=0.3)
 

@@ -168,7 +168,10 @@ def test_hopf_points_are_refined_to_the_axis_crossing(diagram):
     for s in hopf:
         assert abs(s.critical[0][0]) < 1e-6
         for side, sign in (("mu-", -1.0), ("mu+", 1.0)):
-            p = _sheet_trims(diagram, s, s.mu + sign * D(0.05))[0]
+            mu = s.mu + sign * D(0.05)
+            if not diagram.mu_from <= mu <= diagram.mu_to:
+                continue                  # that side lies outside the diagram
+            p = _sheet_trims(diagram, s, mu)[0]
             lam = p.eigenvalues[np.argmin(np.abs(p.eigenvalues - 1j * s.frequency))]
             assert abs(lam.imag - s.frequency) < 0.05 * s.frequency
             if s.stable_side == side:

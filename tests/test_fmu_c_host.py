@@ -151,7 +151,8 @@ def _static_python():
 def test_a_python_host_of_any_build_runs_the_plant_in_its_own_interpreter(unpacked, kind):
     """A ctypes-only host (standard library): the FMU uses the interpreter of the process, found
     through the executable's own symbols when it is statically linked, and maps no second
-    libpython; the plant glides (about 4.4 m lost in 1 s)."""
+    libpython; the plant glides, losing in 1 s what the model's trim sinks at the plant's
+    default (sea-level) density."""
     exe = sys.executable if kind.startswith("this") else _static_python()
     if exe is None:
         pytest.skip("no statically linked python3 >= 3.10 on this machine")
@@ -162,7 +163,8 @@ def test_a_python_host_of_any_build_runs_the_plant_in_its_own_interpreter(unpack
     assert "running in this process" in r.stdout
     values = dict(line.split() for line in r.stdout.splitlines() if line.startswith(("start", "end")))
     assert float(values["start"]) == 1000.0
-    assert float(values["start"]) - float(values["end"]) == pytest.approx(4.4, abs=0.15)
+    from parafoil_cosim.models.trim import trim
+    assert float(values["start"]) - float(values["end"]) == pytest.approx(trim(0.0, 0.0).descent_rate, abs=1e-6)
     mapped = [line for line in r.stdout.splitlines() if line.startswith("mapped ")]
     assert len(mapped) == (0 if "static" in kind else 1), mapped
 

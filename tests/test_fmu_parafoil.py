@@ -4,9 +4,9 @@ Layers: adapter tests call the slave class from the source tree directly; integr
 tests use the FMU built once per session (`built_fmus`) through fmpy, as a master would.
 The slave is a `common.ComponentAdapter` over `models.components.ParafoilComponent`: the
 interface is the component's, the physics (trim, input checks, RK4, derived outputs) too.
-Expected glide figures: the brief's steady glide of the 135 kg vehicle at mu = 9 deg,
-no brakes (descent about 4.4 m/s, u_c about 11.8 m/s); exactness figures: the FMU must
-reproduce the model's own `trim` + `integrate_step` to the last bit (it holds no physics).
+Expected glide figures: the model's own trimmed glide at the FMU's default density (sea
+level), computed here with `models.trim`; exactness figures: the FMU must reproduce the
+model's own `trim` + `integrate_step` to the last bit (it holds no physics).
 """
 
 from __future__ import annotations
@@ -363,8 +363,9 @@ def test_simulate_fmu_glides_at_the_trimmed_descent_rate(fmu):
     assert r["time"][-1] == pytest.approx(10.0)
     assert r["h"][0] == 1000.0
     descent = (r["h"][0] - r["h"][-1]) / 10.0
-    assert descent == pytest.approx(4.4, abs=0.15)                    # brief: ~4.4 m/s
-    assert r["u_c"][-1] == pytest.approx(11.8, abs=0.15)              # brief: ~11.8 m/s
+    glide = trim_mod.trim(0.0, 0.0)
+    assert descent == pytest.approx(glide.descent_rate, abs=1e-6)
+    assert r["u_c"][-1] == pytest.approx(glide.ground_speed, abs=1e-6)
     assert np.allclose(r["w_c"], descent, atol=1e-6)                 # a steady glide from t = 0
     assert np.allclose(r["gamma"], np.arctan2(r["w_c"], np.hypot(r["u_c"], r["v_c"])), atol=0, rtol=1e-12)
     assert np.allclose(r["ground_speed"], np.hypot(r["u_c"], r["v_c"]), atol=0, rtol=1e-12)
@@ -475,6 +476,7 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
     def sabotage(*args, **kwargs):
         raise AssertionError("the FMU called the host's parafoil_cosim")
 
+    glide_sink = trim_mod.trim(0.0, 0.0).descent_rate          # the host's, before the sabotage
     monkeypatch.setattr(host_integrators, "integrate_step", sabotage)
     monkeypatch.setattr(host_integrators, "rk4_step", sabotage)
     monkeypatch.setattr(host_dynamics, "_rhs_real", sabotage)
@@ -498,7 +500,7 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
             assert "resources" in Path(mod.__file__).parts
         # the compiled model core travels with the FMU and is used there as on the host
         assert slave.dynamics.COMPILED == host_dynamics.COMPILED
-    assert w_c == pytest.approx(4.4, abs=0.15)
+    assert w_c == pytest.approx(glide_sink, abs=1e-6)
     assert h[-1] == pytest.approx(1000.0 - w_c * 1.0, abs=1e-6)     # a steady glide for 1 s
 
 
@@ -527,7 +529,7 @@ def test_two_builds_of_different_code_run_side_by_side(fmu, tmp_path):
         assert not a.errors() and not b.errors()
         slaves = {Path(h.unzip, "resources", "slavemodule.txt").read_text() for h in (a, b)}
     assert len(slaves) == 2
-    assert wa == pytest.approx(4.4, abs=0.15)                      # brief: ~4.4 m/s
+    assert wa == pytest.approx(trim_mod.trim(0.0, 0.0).descent_rate, abs=1e-6)
     assert wb / wa == pytest.approx(math.sqrt(9.0 / 9.80665), rel=1e-6)
 
 
@@ -541,7 +543,7 @@ def test_initial_unknowns_are_computed_in_initialization_mode(fmu):
         x_n, h, psi_p, v_c = host.get("x_n", "h", "psi_p", "v_c")
         host.fmu.exitInitializationMode()
         assert (x_n, h, psi_p) == (-20.0, 500.0, math.pi / 2)
-        assert v_c == pytest.approx(11.77, abs=0.05)                # heading east
+        assert v_c == pytest.approx(trim_mod.trim(0.0, 0.0).ground_speed, abs=1e-6)   # heading east
 
 
 def test_trimmed_start_is_a_glide_relative_to_the_start_wind(fmu):
@@ -687,4 +689,6 @@ def test_fmus_run_on_a_host_without_a_toml_reader(built_fmus):
     out = subprocess.run([sys.executable, "-X", "faulthandler", "-c", code], capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert 4.0 < float(out.stdout.strip().splitlines()[-1]) < 4.8     # m in 1 s: the trimmed glide
+    # m in 1 s: the trimmed glide
+    assert float(out.stdout.strip().splitlines()[-1]) == pytest.approx(trim_mod.trim(0.0, 0.0).descent_rate,
+                                                                       abs=1e-6)

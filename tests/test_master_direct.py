@@ -77,13 +77,13 @@ def _doc():
         return tomllib.load(fh)
 
 
-def test_stop_condition_and_touchdown_interpolation(system):
+def test_stop_condition_and_touchdown_interpolation(system, glide):
     res = run(RunSpec(system=system, backend="direct", parameters={"controller": {"mode": 0}, "parafoil": {"h0": 30.0}},
                       stop_time=60.0, step=0.01, stop_below=("parafoil.h", 9.1)), progress=False)
     assert res.stop_reason.startswith("parafoil.h below")
     td = res.touchdown
     assert td["parafoil.h"] == pytest.approx(9.1, abs=1e-9)
-    descent = 4.39   # m/s, the trimmed glide
+    descent = glide.descent_rate     # the trimmed glide (the air near the ground is sea level's)
     assert td["time"] == pytest.approx((30.0 - 9.1) / descent, rel=0.02)
 
 

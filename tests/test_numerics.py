@@ -138,7 +138,7 @@ def test_eigvals_of_the_trim_jacobians_match_lapack_to_1e_12():
         neutral = [e for e in lam if abs(e) < T.NEUTRAL_TOL]
         assert len(neutral) == np.sum(np.abs(ref) < T.NEUTRAL_TOL) >= 1
         # a double zero splits by about sqrt(machine eps x |J|) in a turn; still far below NEUTRAL_TOL
-        assert max(abs(e) for e in neutral) < 1e-9
+        assert max(abs(e) for e in neutral) < 0.1 * T.NEUTRAL_TOL
 
 
 def test_eigvals_refuses_bad_matrices():

@@ -43,9 +43,17 @@ def _section(name):
     return m.group(1)
 
 
-@pytest.mark.parametrize("name", ["vehicle", "scenarios", "rk4"])
+@pytest.mark.parametrize("name", ["vehicle", "scenarios", "joint", "rk4",
+                                  pytest.param("bifurcation", marks=pytest.mark.slow)])
 def test_readme_figures_are_the_models(name):
     assert _section(name) == _figures().SECTIONS[name](), f"README figures:{name} is stale: run tools/readme_figures.py --write"
+
+
+def test_every_built_in_scenario_is_in_the_readme_table():
+    from parafoil_cosim.orchestration.scenarios import builtin_scenarios
+    table = _section("scenarios")
+    missing = [n for n in builtin_scenarios() if f"`{n}`" not in table]
+    assert not missing, f"add {missing} to scenarios() in tools/readme_figures.py and run it with --write"
 
 
 @pytest.mark.slow

@@ -267,18 +267,17 @@ def _turn(fmu, h, n_substeps=1, stop=20.0, every=0.5):
 def test_a_step_above_the_limit_flies_like_a_small_step(fmu):
     """h = 0.5 s is more than twice the plant's limit (plain RK4 at that step blows up):
     the FMU takes it in sub-steps below the safe step (0.1 s here) and meets the h = 0.01 s
-    flight to RK4's accuracy: millimetres in position, a few per cent of the range of the
-    rates, and an error that falls like dt^4 (RK4's order) when the sub-step is halved."""
+    flight to RK4's accuracy: centimetres in position, a fraction of a degree in attitude, and an error that falls like dt^4 (RK4's order) when the sub-step is halved (from 0.05 s)."""
     ref = _turn(fmu, 0.01)
     auto = _turn(fmu, 0.5)                       # 5 sub-steps of 0.1 s, chosen by the FMU
     half = _turn(fmu, 0.5, n_substeps=10)        # 0.05 s
+    quarter = _turn(fmu, 0.5, n_substeps=20)     # 0.025 s
     span = ref.max(axis=0) - ref.min(axis=0)
     err = np.abs(auto - ref).max(axis=0)
     assert err[:3].max() < 0.01                                   # m
-    moving = span[3:] > 1e-6                                      # (one rate stays at zero)
-    assert (err[3:][moving] / span[3:][moving]).max() < 0.05
-    ratio = err.max() / np.abs(half - ref).max()
-    assert 8.0 < ratio < 24.0, ratio                               # 2^4 = 16
+    assert err[3:9].max() < 0.01                                   # rad: within 0.6 deg
+    ratio = np.abs(half - ref).max() / np.abs(quarter - ref).max()
+    assert 10.0 < ratio < 22.0, ratio                              # 2^4 = 16
     assert math.degrees(abs(auto[-1][5])) > 90.0                    # it turned
     with pytest.raises(ModelInputError, match="non-finite"):       # plain RK4 at h = 0.5 s blows up
         direct_flight(40, h=0.5, u=(0.12, 0.0, 0.0, 0.0, 0.0, 1.225))

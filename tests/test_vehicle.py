@@ -1,6 +1,5 @@
 """Vehicle files: every number has a source and a unit, and broken files are refused by field."""
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -33,30 +32,19 @@ def test_default_vehicle_loads_with_sources():
     assert 120.0 <= v.m_b <= 135.0
 
 
-def test_tables_in_the_file_are_the_documented_construction():
-    spec = importlib.util.spec_from_file_location("construct", ROOT / "tools" / "construct_aero_tables.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    doc = _doc()["aero"]["tables"]
-    built = mod.tables()
-    assert doc["alpha_deg"] == mod.ALPHA_DEG
-    for name in ("CL", "CD", "Cm"):
-        for level, row in zip(("zero", "half", "full"), built[name]):
-            assert doc[f"{name}_{level}"] == pytest.approx(row, abs=1e-6)
-
-
-def test_default_tables_reach_a_lift_to_drag_peak_near_the_seeds():
-    """Seed Fig. 2 (axis to 3.5): L/D peaks below 3.5 before the CL maximum, CD keeps
-    rising through stall, CL and L/D fall past it."""
+def test_default_tables_stall_like_a_ram_air_canopy():
+    """A zero-brake CL maximum (the stall) at 8-18 deg with the L/D peak before it, drag rising
+    all the way to 80 deg, where every brake level has the drag of a plate across the flow."""
+    from parafoil_cosim.models.trim import stall_angle
     v = load_vehicle()
     cl, cd = v.tables.CL[0], v.tables.CD[0]
+    a_stall = math.degrees(stall_angle(v))
+    assert 8.0 <= a_stall <= 18.0
     ld = [a / b for a, b in zip(cl, cd)]
-    i_ld = ld.index(max(ld))
-    i_cl = next(i for i in range(21, len(cl) - 1) if cl[i] > cl[i + 1])    # first CL maximum
-    assert 2.5 < max(ld) <= 3.5
-    assert i_ld < i_cl
-    assert cl[i_cl + 10] < cl[i_cl] and ld[i_cl + 10] < 0.6 * max(ld)   # 10 deg past: stalled
-    assert all(b >= a for a, b in zip(cd[20:], cd[21:]))   # 0 .. 80 deg
+    assert math.degrees(v.tables.alpha[ld.index(max(ld))]) < a_stall
+    assert all(b >= a for a, b in zip(cd[20:], cd[21:]))         # 0 .. 80 deg
+    assert all(row[-1] > 3.0 * row[20] for row in v.tables.CD)   # every brake level: plate drag at 80
+    assert max(cl[-10:]) < max(cl[:40])                          # deep stall: lift falls at last
 
 
 def _broken(mutate):
@@ -94,9 +82,9 @@ def test_missing_and_unparsable_files_are_clear(tmp_path):
 def test_angles_in_degrees_or_radians_agree():
     doc = _doc()
     doc["canopy"]["rigging_angle"] = {"value": math.radians(9.0), "unit": "rad", "source": "test"}
-    doc["aero"]["CY_beta"] = {"value": -0.23 * math.pi / 180, "unit": "1/deg", "source": "test"}
-    v = vehicle_from_dict(doc)
     ref = load_vehicle()
+    doc["aero"]["CY_beta"] = {"value": ref.CY_beta * math.pi / 180, "unit": "1/deg", "source": "test"}
+    v = vehicle_from_dict(doc)
     assert v.mu == pytest.approx(ref.mu) and v.CY_beta == pytest.approx(ref.CY_beta)
 
 

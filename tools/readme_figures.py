@@ -1,7 +1,7 @@
 """Print the README's generated figure sections from the model and the analyses.
 
     python tools/readme_figures.py              # every section
-    python tools/readme_figures.py vehicle      # one section: vehicle, scenarios, linear
+    python tools/readme_figures.py vehicle      # one section: vehicle, scenarios, joint, linear, rk4
     python tools/readme_figures.py --write      # rewrite them in README.md
 
 Each section sits in the README between ``<!-- figures:NAME:begin -->`` and
@@ -26,96 +26,145 @@ TRIM_ROWS = (("no brake", 0.0, 0.0), ("full symmetric brake", 0.0, 1.0), ("`delt
              ("`delta_a = 0.12`", 0.12, 0.0), ("`delta_a = 0.24`", 0.24, 0.0))
 
 
-def _trim(delta_a, delta_s):
+def _trim(delta_a, delta_s, vehicle=None):
     from parafoil_cosim.models.trim import trim
-    return trim(delta_a=delta_a, delta_s=delta_s, mu=MU9)
+    return trim(delta_a=delta_a, delta_s=delta_s, mu=MU9, vehicle=vehicle)
+
+
+def _riser_twist():
+    from parafoil_cosim.models.vehicle import DATA_DIR, load_vehicle
+    return load_vehicle(DATA_DIR / "toglia135-riser-twist.toml")
 
 
 def _deg(x, digits=1):
-    return f"{math.degrees(x):.{digits}f}"
+    return f"{round(math.degrees(x), digits) + 0.0:.{digits}f}"      # + 0.0: no "-0.0"
 
 
-def _calibration_scale() -> str:
-    """The factor on the Snowflake Cn_da, as the vehicle file states it."""
-    from parafoil_cosim.models.vehicle import DEFAULT_VEHICLE_FILE
-    m = re.search(r"Cn_da = \{[^}]*x ([0-9.]+) so that", DEFAULT_VEHICLE_FILE.read_text())
-    if not m:
-        raise SystemExit("the vehicle file no longer states the Cn_da calibration factor")
-    return m.group(1)
+# the seed's figures as ranges (their axes), the quantity and how to read it off a trim
+SEED_ROWS = (
+    ("`delta_a = 0.24` turn: alpha_p", "5-20 deg (Fig. 9, 11), 8-20 (Fig. 13)", 0.24, 0.0, "alpha"),
+    ("glide angle in that turn", "15-35 deg (Fig. 9, 11)", 0.24, 0.0, "gamma"),
+    ("canopy pitch theta_p in that turn", "-5..-15 deg (Fig. 9, 11), -6..-14 (Fig. 13)", 0.24, 0.0, "theta"),
+    ("sideslip beta_p in that turn", "+-4 deg (Fig. 9, 11), -1..4 (Fig. 13)", 0.24, 0.0, "beta"),
+    ("sink rate in that turn (sea level)", "<= 5.0 m/s (Fig. 13), <= 5.3 (Fig. 11)", 0.24, 0.0, "sink"),
+    ("r_p in that turn", "15.66 deg/s (Fig. 13's command)", 0.24, 0.0, "r_p"),
+    ("`delta_a = 0.12`: r_p, bank, sideslip / those of 0.24", "about half (Fig. 11 text)", 0.12, 0.0, "half"),
+    ("`delta_a = 0.05`: glide angle - the glide's", "nearly the same, pre-stall (Fig. 11 text)", 0.05, 0.0,
+     "dgamma"),
+    ("full symmetric brake: sink rate (sea level)", "about 5 m/s (Fig. 5)", 0.0, 1.0, "sink"),
+    ("zero-brake glide: glide angle", "15-30 deg, pre-stall (Fig. 3-4)", 0.0, 0.0, "gamma"),
+)
+
+
+def _seed_value(vehicle, da, ds, what) -> str:
+    from parafoil_cosim.models.trim import trim
+    t = trim(da, ds, mu=MU9, vehicle=vehicle)
+    stall = " post-stall" if t.post_stall else " pre-stall"
+    if what == "alpha":
+        return f"{_deg(t.alpha_p)} deg{stall}"
+    if what == "gamma":
+        return f"{_deg(t.gamma)} deg{stall if da == 0.0 else ''}"
+    if what == "theta":
+        return f"{_deg(t.theta_p)} deg"
+    if what == "beta":
+        return f"{_deg(t.beta_p)} deg"
+    if what == "sink":
+        return f"{t.descent_rate:.2f} m/s{stall if ds else ''}"
+    if what == "r_p":
+        return f"{_deg(t.r_p, 2)} deg/s"
+    if what == "half":
+        full = trim(0.24, 0.0, mu=MU9, vehicle=vehicle)
+        return (f"{t.r_p / full.r_p:.2f}, {t.phi_p / full.phi_p:.2f}, {t.beta_p / full.beta_p:.2f};"
+                f"{stall}")
+    if what == "dgamma":
+        g = trim(0.0, 0.0, mu=MU9, vehicle=vehicle)
+        return f"{_deg(t.gamma - g.gamma)} deg{stall}"
+    raise ValueError(what)
+
+
+def _ld_peak(path) -> float:
+    from parafoil_cosim.models import aero_construction as ac
+    from parafoil_cosim.models.vehicle import read_vehicle_document
+    doc = read_vehicle_document(path)
+    k = {n: float(e["value"]) for n, e in doc["aero"]["construction"].items()}
+    return ac.lift_to_drag_peak(k)[0]
+
+
+def _munk_rows() -> list:
+    """The default's trims with and without the Munk moment of the apparent mass."""
+    from dataclasses import replace
+
+    from parafoil_cosim.models.errors import ModelInputError
+    from parafoil_cosim.models.trim import trim
+    from parafoil_cosim.models.vehicle import default_vehicle
+    out = []
+    for label, da, ds in TRIM_ROWS:
+        cells = []
+        for munk in (False, True):
+            try:
+                t = trim(da, ds, mu=MU9, vehicle=replace(default_vehicle(), munk_moment=munk))
+                cells.append(f"{_deg(t.alpha_p)} / {_deg(t.gamma)} deg{'' if t.stable else ' (unstable)'}")
+            except ModelInputError:
+                cells.append("no trim")
+        out.append(f"| {label} | {cells[0]} | {cells[1]} |")
+    return out
+
+
+def _known_differences(v) -> str:
+    """Where the default falls outside what the seed says, in numbers."""
+    from parafoil_cosim.models.trim import stall_angle, trim
+    half, full = trim(0.12, 0.0, mu=MU9, vehicle=v), trim(0.24, 0.0, mu=MU9, vehicle=v)
+    a_st = stall_angle(v)
+    out = []
+    if not half.post_stall:
+        out.append(f"the `delta_a = 0.12` turn trims {_deg(a_st - half.alpha_p)} deg below the stall angle "
+                   f"({_deg(a_st)} deg, where the lift curve breaks), not past it as the seed says (the stall "
+                   f"would have to lie between the mu = 6 deg glide and that turn, "
+                   f"{_deg(trim(0.0, 0.0, mu=math.radians(6.0), vehicle=v).alpha_p)} and {_deg(half.alpha_p)} deg, and "
+                   f"every construction tried that does so folds the full-brake turn into a deep stall)")
+    if not -14.0 <= math.degrees(full.theta_p) <= -6.0:
+        out.append(f"the full-brake turn's canopy pitch, {_deg(full.theta_p)} deg, is inside Fig. 9 and 11's "
+                   f"-5..-15 deg but not Fig. 13's -6..-14")
+    if not out:
+        return "Every row above lies inside the seed's ranges."
+    return "Known differences from the seed: " + "; ".join(out) + "."
 
 
 def vehicle() -> str:
-    """The calibration paragraph and the trim table of the default vehicle at mu = 9 deg."""
-    turn = _trim(0.24, 0.0)
-    lines = [
-        f"**Calibration.** The lateral control derivatives `Cn_da`, `Cl_da` are the Snowflake values",
-        f"(their ratio kept) multiplied by {_calibration_scale()} so that in the steady full asymmetric "
-        f"brake turn",
-        f"(`delta_a = 0.24`, `mu = 9 deg`, sea-level density) the canopy yaw rate `r_p` reaches the",
-        f"seed's 15.66 deg/s: that is the yaw-rate command of the seed's Fig. 13, chosen there to match",
-        f"the open-loop full-brake turn (the trim gives {_deg(turn.r_p, 2)} deg/s). The heading rate of "
-        f"that turn is {_deg(turn.turn_rate, 1)} deg/s",
-        f"(`psi_dot = r_p / (cos phi cos theta)` with the canopy banked {_deg(turn.phi_p)} deg and pitched "
-        f"{_deg(turn.theta_p)} deg).",
-        "",
-        "What the default vehicle does at `mu = 9 deg` (`parafoil-cosim trim ...`):",
-        "",
-        "| controls | alpha_p | glide angle | airspeed | heading rate / r_p | stable |",
-        "|---|---|---|---|---|---|",
-    ]
-    rows = []
+    """The default vehicle against the seed's figures (and the previous default), its trims at
+    mu = 9 deg, and the Munk-moment option."""
+    from parafoil_cosim.models.vehicle import DATA_DIR, DEFAULT_VEHICLE_FILE, load_vehicle
+    previous_file = DATA_DIR / "toglia135-previous.toml"
+    previous, default = load_vehicle(previous_file), load_vehicle(DEFAULT_VEHICLE_FILE)
+    lines = ["The default against what survives of the seed's figures (their axis ranges; sea level,",
+             "`mu = 9 deg`; `toglia135-previous.toml` is the first default, kept for comparison):", "",
+             "| | paper (figure axes) | previous default | default |", "|---|---|---|---|"]
+    for label, paper, da, ds, what in SEED_ROWS:
+        lines.append(f"| {label} | {paper} | {_seed_value(previous, da, ds, what)} | "
+                     f"{_seed_value(default, da, ds, what)} |")
+    lines.append(f"| L/D peak of the tables | about 3.5 (Fig. 2) | {_ld_peak(previous_file):.2f} | "
+                 f"{_ld_peak(DEFAULT_VEHICLE_FILE):.2f} |")
+    lines += ["", "What the default vehicle does at `mu = 9 deg` (`parafoil-cosim trim ...`):", "",
+              "| controls | alpha_p | glide angle | airspeed | heading rate / r_p | stable |",
+              "|---|---|---|---|---|---|"]
     for label, da, ds in TRIM_ROWS:
         t = _trim(da, ds)
         stall = "post-stall" if t.post_stall else "pre-stall"
         rates = "0" if da == 0.0 else f"{_deg(t.turn_rate, 2)} / {_deg(t.r_p, 2)} deg/s"
         lines.append(f"| {label} | {_deg(t.alpha_p)} deg ({stall}) | {_deg(t.gamma)} deg | "
                      f"{t.airspeed:.1f} m/s | {rates} | {'yes' if t.stable else 'no'} |")
-    lo, hi = _turn_fold()
-    lines += ["", "At zero brake the pre-stall glide is the only trim (the strong nose-down post-stall pitching",
-              "moment of the construction removes the deep-stall branch), so the vehicle recovers to the",
-              f"glide when a turn ends; between `delta_a` of {lo:.3f} and {hi:.3f} the pre-stall turn branch",
-              "folds and the turn goes post-stall, as the seed describes."]
-    ld_tables, ld_linear = _lift_to_drag()
-    lines += ["", f"Known differences from the seed: the tables' L/D peaks at {ld_tables:.2f} (the seed's Fig. 2 "
-                  f"near 3.5; the linear model alone peaks at {ld_linear:.2f} before the stall blend cuts it)."]
+    lines += ["", _known_differences(default)]
+    lines += ["", "The Munk moment of the apparent mass (`[apparent_mass] munk_moment`), alpha_p / glide "
+                  "angle:", "", "| controls | without (default) | with |", "|---|---|---|"]
+    lines += _munk_rows()
     return "\n".join(lines) + "\n"
-
-
-def _turn_fold(lo: float = 0.05, hi: float = 0.24, resolution: float = 0.005) -> tuple[float, float]:
-    """The delta_a interval (of width `resolution`) where the followed turn trim jumps from the
-    pre-stall branch to the post-stall one (angle of attack up by more than 5 deg)."""
-    a_lo = _trim(lo, 0.0).alpha_p
-    while hi - lo > resolution:
-        mid = 0.5 * (lo + hi)
-        if _trim(mid, 0.0).alpha_p - a_lo > math.radians(5.0):
-            hi = mid
-        else:
-            lo = mid
-    return lo, hi
-
-
-def _lift_to_drag() -> tuple[float, float]:
-    """The peak L/D of the default vehicle's zero-brake tables, and of the linear model they are
-    constructed from (tools/construct_aero_tables.py) before its stall blend."""
-    import importlib.util
-
-    from parafoil_cosim.models.vehicle import default_vehicle
-
-    t = default_vehicle().tables
-    tables = max(cl / cd for cl, cd in zip(t.CL[0], t.CD[0]))
-    spec = importlib.util.spec_from_file_location("construct", ROOT / "tools" / "construct_aero_tables.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    k = mod.CONSTRUCTION
-    linear = max((k["CL0"] + k["CLalpha"] * a) / (k["CD0"] + k["CD_lines"] + k["CDalpha2"] * a * a)
-                 for a in (i * 1e-5 for i in range(0, 100001)))
-    return tables, linear
 
 
 def scenarios() -> str:
     """The built-in scenarios' table, its figures from the trims the scenarios settle in."""
     glide, brake = _trim(0.0, 0.0), _trim(0.0, 1.0)
     right, sweep = _trim(0.24, 0.0), [_trim(da, 0.0) for da in (0.05, 0.12, 0.24)]
+    twist = _trim(0.24, 0.0, _riser_twist())
     rows = [
         ("`glide`", "sec. IV", f"the stable pre-stall glide: alpha {_deg(glide.alpha_p)} deg, gamma "
                                f"{_deg(glide.gamma)} deg"),
@@ -123,6 +172,9 @@ def scenarios() -> str:
                                      f"the glide steepens to {_deg(brake.gamma)} deg"),
         ("`turn-right`, `turn-left`", "Fig. 8-10", f"+-0.24 brake at 5 s: mirrored steady turns, r_p "
                                                    f"{_deg(right.r_p)} deg/s"),
+        ("`turn-riser-twist`", "Fig. 8-10", f"`turn-right` with the riser-twist vehicle (plant and onboard model): the "
+                                            f"payload turns with the canopy, psi_b - psi_p {_deg(twist.z[4])} deg in the "
+                                            f"steady turn (r_p {_deg(twist.r_p)} deg/s)"),
         ("`turn-sweep`", "Fig. 11", f"delta_a 0.05 / 0.12 / 0.24: a {'post' if sweep[0].post_stall else 'pre'}-stall "
                                     f"turn at {_deg(sweep[0].r_p)} deg/s, then turns at {_deg(sweep[1].r_p)} and "
                                     f"{_deg(sweep[2].r_p)} deg/s "
@@ -139,6 +191,56 @@ def scenarios() -> str:
     lines = ["| scenario | seed | what it shows with the default vehicle |", "|---|---|---|"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines) + "\n"
+
+
+def _flight(name: str):
+    """(time, {state: values}) of a built-in scenario flown with the direct backend."""
+    from parafoil_cosim.models.dynamics import STATE_NAMES
+    from parafoil_cosim.orchestration.master import run
+    from parafoil_cosim.orchestration.scenarios import load_scenario
+
+    res = run(load_scenario(name).with_overrides(backend="direct"), progress=False)
+    return res.time, {n: res[f"parafoil.{n}"] for n in STATE_NAMES}
+
+
+def joint() -> str:
+    """The payload's yaw in `turn-right` (free joint) and `turn-riser-twist`, flown."""
+    import numpy as np
+
+    def heading_rate(x, body):
+        phi, theta, q, r = (x[f"{n}_{body}"] for n in ("phi", "theta", "q", "r"))
+        return (q * np.sin(phi) + r * np.cos(phi)) / np.cos(theta)
+
+    t, x = _flight("turn-right")
+    if np.max(np.abs(x["r_b"] - x["r_b"][0])) >= 1e-12:
+        raise SystemExit("turn-right: the payload's yaw rate is no longer conserved")
+    psi_p, psi_b = np.unwrap(x["psi_p"]), np.unwrap(x["psi_b"])
+    rate, tilt = heading_rate(x, "p"), np.arccos(np.cos(x["phi_b"]) * np.cos(x["theta_b"]))
+    m = t >= 20.0
+    phi = x["phi_b"][m] - x["phi_b"][m].mean()
+    i = np.flatnonzero((phi[:-1] < 0.0) & (phi[1:] >= 0.0))
+    up = t[m][i] - phi[i] * (t[m][i + 1] - t[m][i]) / (phi[i + 1] - phi[i])
+    periods, turns, coning = [], [], []
+    for a, b in zip(up[:-1], up[1:]):
+        w = (t >= a) & (t < b)
+        periods.append(b - a)
+        turns.append(2.0 * math.pi / rate[w].mean())
+        coning.append(2.0 * math.pi / (rate[w].mean() * math.cos(tilt[w].mean())))
+    span = lambda v: f"{min(v):.1f}-{max(v):.1f} s"  # noqa: E731
+    text = (f"Flown (`--backend direct`, 100 s): in `turn-right` the payload's `r_b` stays at its initial "
+            f"value (to 1e-12 rad/s) and `psi_b` spans {_deg(np.ptp(psi_b), 0)} deg while `psi_p` winds "
+            f"through {_deg(psi_p[-1] - psi_p[0], 0)} deg; `phi_b` swings between "
+            f"{_deg(x['phi_b'][m].min())} and {_deg(x['phi_b'][m].max())} deg with periods of {span(periods)} "
+            f"(`2 pi / (Omega cos beta)`: {span(coning)}; the turn periods {span(turns)}).")
+    t, x = _flight("turn-riser-twist")
+    dpsi = np.unwrap(x["psi_b"]) - np.unwrap(x["psi_p"])
+    twist = _trim(0.24, 0.0, _riser_twist()).z[4]
+    late = np.max(np.abs(dpsi[t >= 35.0] - twist))
+    text += (f" In `turn-riser-twist` `psi_b - psi_p` peaks at {_deg(np.max(np.abs(dpsi)))} deg in the turn "
+             f"entry and stays within {math.degrees(late):.3f} deg of its steady-turn trim value "
+             f"({_deg(twist)} deg) after 35 s.")
+    import textwrap
+    return "\n".join(textwrap.wrap(text, 96)) + "\n"
 
 
 def _linear_docs():
@@ -212,12 +314,42 @@ def rk4() -> str:
     params = model_params(default_vehicle().with_rigging(MU9))
     limit, lam = plant_step_limit(glide.state_list(0.0, 0.0, 1000.0, 0.0), [0.0, 0.0, 0.0, 0.0, 0.0, 1.225],
                                   params)
-    return (f"At the trimmed glide the limit is {limit:.3f} s (the fastest mode at {lam.real:.1f} 1/s; "
+    mode = (f"{lam.real:.1f} 1/s" if abs(lam.imag) < 1e-9 else
+            f"{lam.real:.2f} +- {abs(lam.imag):.2f}j 1/s, whose step leaves RK4's stability region first")
+    return (f"At the trimmed glide the limit is {limit:.3f} s (the limiting mode at {mode}; "
             f"`|lambda h| <= {RK4_REAL_AXIS_LIMIT:.4f}` on the real axis), so a sub-step is at most "
             f"{SubstepGuard.MARGIN * limit:.3f} s there.\n")
 
 
-SECTIONS = {"vehicle": vehicle, "scenarios": scenarios, "linear": linear, "rk4": rk4}
+def bifurcation() -> str:
+    """The special points of the default vehicle's straight-glide branches, mu -10..15 deg,
+    each with its simulation on both sides."""
+    from parafoil_cosim.models.vehicle import default_vehicle
+    from parafoil_cosim.orchestration.bifurcation import bifurcation_diagram, confirm_diagram
+    v = default_vehicle()
+    d = confirm_diagram(bifurcation_diagram(vehicle=v, mu_from=math.radians(-10.0),
+                                            mu_to=math.radians(15.0)), v)
+    lines = ["Special points of the default vehicle's straight glides, `mu` from -10 to 15 deg "
+             "(`parafoil-cosim bifurcation`), each simulated on both sides:", "",
+             "| brake | kind | mu | alpha_p / glide angle | critical eigenvalues | stable side | simulation |",
+             "|---|---|---|---|---|---|---|"]
+    order = {"zero": 0, "half": 1, "full": 2}
+    for sp in sorted(d.special, key=lambda q: (order.get(q.brake, 3), q.mu)):
+        if sp.kind == "hopf":
+            eig = f"+-{sp.frequency:.3f}j 1/s (period {sp.period:.2f} s)"
+        elif sp.kind == "table_end":
+            eig = "the tables' end (alpha 80 deg)"
+        else:
+            eig = f"{sp.critical[0][0]:.1e} 1/s" if sp.critical else "-"
+        conf = sp.confirmation.summary if sp.confirmation is not None else "-"
+        lines.append(f"| {sp.brake} | {sp.kind} | {_deg(sp.mu, 2)} deg | {_deg(sp.alpha_p)} / "
+                     f"{_deg(sp.gamma)} deg | {eig} | {sp.stable_side or '-'} | {conf} |")
+    if not d.special:
+        lines.append("| - | none found | | | | | |")
+    return "\n".join(lines) + "\n"
+
+
+SECTIONS = {"vehicle": vehicle, "bifurcation": bifurcation, "scenarios": scenarios, "joint": joint, "linear": linear, "rk4": rk4}
 
 
 def block(name: str) -> re.Pattern:

@@ -104,17 +104,29 @@ def canopy_aero(qS: cython.double, hV: cython.double, ua: cython.double, wa: cyt
 
 @cython.cfunc
 @cython.inline
-def _table(tc: tuple, j: cython.Py_ssize_t, t, w0, w1, w2):
+def _piece(c: tuple, j: cython.Py_ssize_t, t: cython.double) -> cython.double:
+    """One cubic spline piece a + b t + c t^2 + d t^3 from offset j of a level's coefficients."""
+    a0: cython.double = c[j]
+    a1: cython.double = c[j + 1]
+    a2: cython.double = c[j + 2]
+    a3: cython.double = c[j + 3]
+    return a0 + t * (a1 + t * (a2 + t * a3))
+
+
+@cython.cfunc
+@cython.inline
+def _table(tc: tuple, j: cython.Py_ssize_t, t: cython.double, ds: cython.double, w0: cython.double,
+           w1: cython.double, w2: cython.double) -> cython.double:
     """A coefficient table at (alpha, delta_s): a cubic spline piece in alpha on each of the
     three brake levels (coefficients from offset j of each level, t = alpha - knot),
-    blended by the quadratic Lagrange weights w of delta_s through the levels 0, 0.5, 1."""
-    c0: tuple = tc[0]
-    c1: tuple = tc[1]
-    c2: tuple = tc[2]
-    s0 = c0[j] + t * (c0[j + 1] + t * (c0[j + 2] + t * c0[j + 3]))
-    s1 = c1[j] + t * (c1[j + 1] + t * (c1[j + 2] + t * c1[j + 3]))
-    s2 = c2[j] + t * (c2[j + 1] + t * (c2[j + 2] + t * c2[j + 3]))
-    return w0 * s0 + w1 * s1 + w2 * s2
+    blended by the quadratic Lagrange weights w of delta_s through the levels 0, 0.5, 1.
+    On a level itself (no brake, full brake: most of a flight) only that level's piece is
+    evaluated; a complex-step delta_s is never equal to a level, so its derivative is kept."""
+    if ds == 0.0:
+        return _piece(tc[0], j, t)
+    if ds == 1.0:
+        return _piece(tc[2], j, t)
+    return w0 * _piece(tc[0], j, t) + w1 * _piece(tc[1], j, t) + w2 * _piece(tc[2], j, t)
 
 
 def evaluate(x, u, packed, what):
@@ -156,7 +168,8 @@ def evaluate(x, u, packed, what):
     Ibi20: cython.double; Ibi21: cython.double; Ibi22: cython.double
     Kb00: cython.double; Kb01: cython.double; Kb02: cython.double
     Kb11: cython.double; Kb12: cython.double; Kb22: cython.double; K_munk: cython.double
-    alpha_f: cython.double; ds_f: cython.double; ar: cython.double
+    alpha_t: cython.double; ds_w0: cython.double; ds_w1: cython.double; ds_w2: cython.double
+    ar: cython.double; j: cython.Py_ssize_t
     i: cython.Py_ssize_t; k: cython.Py_ssize_t; n: cython.Py_ssize_t
 
     (m_b, m_s, V_air, x1, y1, z1, x2, y2, z2, xa, ya, za, xpa, ypa, zpa,
@@ -240,9 +253,9 @@ def evaluate(x, u, packed, what):
     ds_w0 = 2.0 * (ds - 0.5) * (ds - 1.0)
     ds_w1 = -4.0 * ds * (ds - 1.0)
     ds_w2 = 2.0 * ds * (ds - 0.5)
-    CL = _table(t_CL, j, alpha_t, ds_w0, ds_w1, ds_w2)
-    CD = _table(t_CD, j, alpha_t, ds_w0, ds_w1, ds_w2)
-    Cm = _table(t_Cm, j, alpha_t, ds_w0, ds_w1, ds_w2)
+    CL = _table(t_CL, j, alpha_t, ds, ds_w0, ds_w1, ds_w2)
+    CD = _table(t_CD, j, alpha_t, ds, ds_w0, ds_w1, ds_w2)
+    Cm = _table(t_Cm, j, alpha_t, ds, ds_w0, ds_w1, ds_w2)
     dabs = fabs(da)
     hrs = 0.5 * rho * S_p
     qS = hrs * V * V

@@ -48,6 +48,7 @@ the helpers that return arrays for the analyses (`rhs`, `solve_system`, `system_
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import math
@@ -117,9 +118,13 @@ class ModelParams:
     packed: tuple                 # one flat tuple of scalars and tables, in eq4's order
 
 
-def _splines(alpha, levels) -> tuple:
-    """Per brake level, the flat natural-cubic-spline coefficients of one table in alpha."""
-    return tuple(tuple(natural_cubic_spline(alpha, row)) for row in levels)
+@functools.lru_cache(maxsize=32)
+def table_splines(tables) -> tuple:
+    """(CL, CD, Cm): per brake level, the flat natural-cubic-spline coefficients in alpha of
+    each table. Cached per table set: a vehicle re-rigged (continuation in mu, trims at
+    other rigging angles) keeps its tables and reuses them."""
+    return tuple(tuple(tuple(natural_cubic_spline(tables.alpha, row)) for row in levels)
+                 for levels in (tables.CL, tables.CD, tables.Cm))
 
 
 def model_params(vehicle: Vehicle) -> ModelParams:
@@ -150,8 +155,7 @@ def model_params(vehicle: Vehicle) -> ModelParams:
         *(float(e) for row in Ibi for e in row),
         float(Kb[0][0]), float(Kb[0][1]), float(Kb[0][2]), float(Kb[1][1]), float(Kb[1][2]),
         float(Kb[2][2]), 1.0 if v.munk_moment else 0.0,
-        tuple(map(float, tb.alpha)), _splines(tb.alpha, tb.CL), _splines(tb.alpha, tb.CD),
-        _splines(tb.alpha, tb.Cm),
+        tuple(map(float, tb.alpha)), *table_splines(tb),
     )
     return ModelParams(vehicle=v, packed=packed)
 

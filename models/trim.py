@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 from .dynamics import (G0, IDX, ModelParams, _rhs_complex, _rhs_real, check_inputs,
-                       model_params, solve_system_tuple)
+                       model_params, solve_system_tuple, table_splines)
 from .errors import ModelInputError
-from .numerics import eigvals, least_squares_lm, natural_cubic_spline
+from .numerics import eigvals, least_squares_lm
 from .vehicle import Vehicle
 
 if TYPE_CHECKING:
@@ -236,7 +236,6 @@ def _stall_angle(params: ModelParams) -> float:
     return stall_angle(params.vehicle)
 
 
-@functools.lru_cache(maxsize=64)
 def stall_angle(vehicle: Vehicle) -> float:
     """The zero-brake stall angle of a vehicle [rad]: where the lift curve breaks, i.e. the
     first angle above the steepest point of the attached-flow lift curve (searched from 0 to
@@ -245,8 +244,13 @@ def stall_angle(vehicle: Vehicle) -> float:
     stall of a low-aspect-ratio canopy, whose lift keeps rising slowly once the flow has
     separated, it is where the separation takes the lift off its attached-flow line. Read
     on the spline the model flies, every 0.01 deg."""
-    t = vehicle.tables
-    coef = natural_cubic_spline(t.alpha, t.CL[0])
+    return _stall_angle_of(vehicle.tables)
+
+
+@functools.lru_cache(maxsize=32)
+def _stall_angle_of(t) -> float:
+    """`stall_angle` of a table set (it depends on nothing else: cached across rigging angles)."""
+    coef = table_splines(t)[0][0]
     n = len(t.alpha)
 
     def slope(a):
@@ -395,13 +399,13 @@ def _trim_cached(vehicle: Vehicle, delta_a: float, delta_s: float, rho: float) -
 
 
 def _trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
-          vehicle: Vehicle | None = None, rho: float = 1.225) -> TrimResult:
+          vehicle: Vehicle | None = None, rho: float = 1.225, step: float = 0.01) -> TrimResult:
     """The trim the vehicle settles in at these controls.
 
     The straight glide is the stable trim of lowest angle of attack found at delta_s
     (or the lowest-alpha one if none is stable); a turn follows that glide's branch in
-    delta_a, as a slowly applied asymmetric brake does. Where the branch folds before
-    delta_a is reached, the stable trim found at delta_a (lowest alpha) is returned.
+    delta_a, as a slowly applied asymmetric brake does (in steps of `step`). Where the branch
+    folds before delta_a is reached, the stable trim found at delta_a (lowest alpha) is returned.
     """
     from .vehicle import default_vehicle
     v = vehicle if vehicle is not None else default_vehicle()
@@ -417,7 +421,7 @@ def _trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
     if delta_a == 0.0:
         return glide
     try:
-        return continue_in_delta_a(delta_a, delta_s, params, glide, rho)
+        return continue_in_delta_a(delta_a, delta_s, params, glide, rho, step=step)
     except ModelInputError:
         trims = find_trims(delta_a, delta_s, params, rho)
         if not trims:

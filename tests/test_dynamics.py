@@ -13,6 +13,7 @@ from parafoil_cosim.models.apparent_mass import lissaman_brown
 from parafoil_cosim.models.errors import ModelInputError
 from parafoil_cosim.models.integrators import integrate_step, simulate
 from parafoil_cosim.models.trim import trim
+from oracles import dcm
 
 G = 9.80665
 RHO0 = 1.225
@@ -21,16 +22,6 @@ RHO0 = 1.225
 @pytest.fixture(scope="module")
 def params(vehicle):
     return dyn.model_params(vehicle)
-
-
-def dcm(phi, theta, psi):
-    """NED -> body, 3-2-1 (written independently of the model's scalar code)."""
-    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
-                              math.cos(psi), math.sin(psi))
-    Rx = np.array([[1, 0, 0], [0, cf, sf], [0, -sf, cf]])
-    Ry = np.array([[ct, 0, -st], [0, 1, 0], [st, 0, ct]])
-    Rz = np.array([[cp, sp, 0], [-sp, cp, 0], [0, 0, 1]])
-    return Rx @ Ry @ Rz
 
 
 # ----- apparent mass: published fixtures ---------------------------------------------------

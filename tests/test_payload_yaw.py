@@ -27,21 +27,12 @@ from parafoil_cosim.models.vehicle import DATA_DIR, default_vehicle, load_vehicl
 from parafoil_cosim.orchestration.master import CoSimulation
 from parafoil_cosim.orchestration.runner import free_joint
 from parafoil_cosim.orchestration.scenarios import load_scenario
+from oracles import dcm
 
 ROOT = Path(__file__).resolve().parents[1]
 RISER_TWIST = DATA_DIR / "toglia135-riser-twist.toml"
 BRAKE_AT = 5.0            # both turn scenarios pull the brake at 5 s
 SETTLED = 35.0            # s: the turn entry's transients are gone (slowest mode about -0.5 1/s)
-
-
-def dcm(phi, theta, psi):
-    """NED -> body, 3-2-1."""
-    cf, sf, ct, st, cp, sp = (math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta),
-                              math.cos(psi), math.sin(psi))
-    Rx = np.array([[1, 0, 0], [0, cf, sf], [0, -sf, cf]])
-    Ry = np.array([[ct, 0, -st], [0, 1, 0], [st, 0, ct]])
-    Rz = np.array([[cp, sp, 0], [-sp, cp, 0], [0, 0, 1]])
-    return Rx @ Ry @ Rz
 
 
 def heading_rate(phi, theta, q, r):

@@ -40,7 +40,7 @@ from pathlib import Path
 from parafoil_cosim.models import aero_construction as ac
 from parafoil_cosim.models.errors import ModelInputError
 from parafoil_cosim.models.dynamics import model_params
-from parafoil_cosim.models.trim import _trim, continue_in_delta_a, find_trims, solve_trim, stall_angle
+from parafoil_cosim.models.trim import _trim, find_trims, solve_trim, stall_angle
 from parafoil_cosim.models.vehicle import DEFAULT_VEHICLE_FILE, read_vehicle_document, vehicle_from_dict
 
 D = math.degrees
@@ -176,16 +176,12 @@ def measure(doc: dict, exact: bool = True, warm: dict | None = None) -> dict:
     cases = {"glide": (0.0, 0.0, None), "turn05": (0.05, 0.0, None), "turn12": (0.12, 0.0, None),
              "turn24": (0.24, 0.0, None), "full": (0.0, 1.0, None),
              "mu6": (0.0, 0.0, math.radians(6.0)), "mu12": (0.0, 0.0, math.radians(12.0))}
-    glides = {}
     for name, (da, ds, mu) in cases.items():
         try:
             if exact:
                 trims[name] = _trim(da, ds, mu, v)
                 continue
-            # the product's choice (`_trim`) with a coarser delta_a path: the lowest-alpha
-            # stable glide, continued in delta_a, or the stable trim found where it folds
-            vm = v if mu is None else v.with_rigging(mu)
-            params = model_params(vm)
+            params = model_params(v if mu is None else v.with_rigging(mu))
             if warm is not None and name in warm:
                 # a small parameter change: start from the last evaluation's trim, and keep it
                 # if it stayed on the same branch (within 2 deg of alpha)
@@ -197,19 +193,7 @@ def measure(doc: dict, exact: bool = True, warm: dict | None = None) -> dict:
                         continue
                 except ModelInputError:
                     pass
-            key = (ds, mu)
-            if key not in glides:
-                found = find_trims(0.0, ds, params)
-                glides[key] = ([g for g in found if g.stable] or found or [None])[0]
-            glide = glides[key]
-            if glide is None or da == 0.0:
-                trims[name] = glide
-                continue
-            try:
-                trims[name] = continue_in_delta_a(da, ds, params, glide, step=0.03)
-            except ModelInputError:
-                found = find_trims(da, ds, params)
-                trims[name] = ([t for t in found if t.stable] or found or [None])[0]
+            trims[name] = _trim(da, ds, mu, v, step=0.03)      # the product's choice, coarser
         except ModelInputError:
             trims[name] = None
     if warm is not None:
@@ -222,7 +206,7 @@ def measure(doc: dict, exact: bool = True, warm: dict | None = None) -> dict:
     for name, t in trims.items():
         if t is None:
             continue
-        st = D(stall_angle(v.with_rigging(t.mu)))
+        st = a_st                               # the stall angle depends on the tables only
         out[f"{name}.alpha"] = D(t.alpha_p)
         out[f"{name}.gamma"] = D(t.gamma)
         out[f"{name}.theta_p"] = D(t.theta_p)

@@ -1,6 +1,7 @@
 """Build hook: compile what is compiled, from one source each, when a C compiler is there.
 
-* the model core `models/eq4.py`, by Cython (an optional speed-up of the same Python source);
+* the model core `models/eq4.py` and the other per-step modules listed in `models/compiled.py`,
+  by Cython (an optional speed-up of the same Python source);
 * the FMUs' own FMI binary `fmus/native/fmi2_python.c` (fmus/native_build.py), which the FMU
   build copies into every FMU: it lets C/C++ hosts load the FMUs with no Python environment
   prepared.
@@ -32,13 +33,27 @@ def _native_build():
 class BuildExt(build_ext):
     """build_ext, then the FMI binary into the package's fmus/native folder."""
 
+    def finalize_options(self):
+        super().finalize_options()
+        if not self.parallel:
+            self.parallel = os.cpu_count() or 1     # the modules compile independently
+
+    def build_extension(self, ext):
+        # each module is optional on its own: one that fails to compile runs as Python, the
+        # others stay compiled
+        try:
+            super().build_extension(ext)
+        except Exception as exc:  # noqa: BLE001 - a compiler error of any kind
+            print(f"warning: {ext.name} was not compiled ({type(exc).__name__}: {exc}); it runs as "
+                  f"plain Python")
+
     def run(self):
         try:
             super().run()
         except Exception as exc:  # noqa: BLE001 - e.g. no compiler at all (not a CompileError)
             # the model core runs as plain Python without it (models/dynamics.py)
-            print(f"warning: the compiled model core was not built ({type(exc).__name__}: {exc}); "
-                  f"models/eq4.py runs as plain Python")
+            print(f"warning: the compiled modules were not built ({type(exc).__name__}: {exc}); "
+                  f"they run as plain Python")
         if PURE:
             return
         if self.inplace:
@@ -58,6 +73,37 @@ class BinaryDistribution(Distribution):
         return not PURE
 
 
+def _compiled_modules():
+    """(package folder, module) of every compiled module, from models/compiled.py (one list)."""
+    spec = importlib.util.spec_from_file_location("_pfc_compiled", HERE / "models" / "compiled.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module, ([("models", m) for m in module.MODELS]
+                    + [("orchestration", m) for m in module.ORCHESTRATION])
+
+
+# A Cython module looks an import up in sys.modules by the name it would have in the package it
+# was compiled for (parafoil_cosim.models.x) before it imports. In the copies of the package
+# the FMUs bundle under names of their own, `from .errors import ...` would then take the
+# host's module whenever the host has it loaded. That lookup is patched out of the generated C:
+# imports are resolved by the import system relative to the module's own package, as in
+# Python. A module whose generated code is not of the expected form is not compiled (it runs
+# as Python). (The entry a module makes for itself under its compiled name is models.compiled's.)
+_IMPORT_LOOKUP = "module_found = __Pyx__Import_Lookup(qualname, imported_names, len_imported_names, &module);"
+_PATCHED = "/* parafoil-cosim: imports relative to the module's own package */"
+
+
+def _patch_generated(c_file: Path) -> bool:
+    text = c_file.read_text(encoding="utf-8")
+    if _PATCHED in text or "static int __Pyx__Import_Lookup(" not in text:
+        return True
+    if text.count(_IMPORT_LOOKUP) != 1:
+        return False
+    text = text.replace(_IMPORT_LOOKUP, "module_found = 0; (void)__Pyx__Import_Lookup;")
+    c_file.write_text(text + "\n" + _PATCHED + "\n", encoding="utf-8")    # Cython checks the first line
+    return True
+
+
 ext_modules = []
 if not PURE:
     try:
@@ -65,16 +111,32 @@ if not PURE:
     except ImportError:
         cythonize = None
     if cythonize is not None:
-        # the compiled module is used only while eq4.py still has this content (see
-        # models/dynamics.py): an edited source is never shadowed by a stale binary
-        source = HERE / "models" / "eq4.py"
-        (HERE / "models" / "eq4.compiled-from").write_text(
-            hashlib.sha256(source.read_bytes()).hexdigest() + "\n", encoding="ascii")
-        ext_modules = cythonize(
-            [Extension("parafoil_cosim.models.eq4", ["models/eq4.py"], optional=True,
-                       # no debug info: the binary travels inside every FMU
-                       extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"])],
-            build_dir="build/cython", quiet=True,
-            compiler_directives={"language_level": 3})
+        compiled, modules = _compiled_modules()
+        extensions = []
+        for folder, name in modules:
+            source = HERE / folder / f"{name}.py"
+            # the binary is used only while its source still has this content
+            # (models/compiled.py): an edited source is never shadowed by a stale binary
+            source.with_suffix(compiled.STAMP_SUFFIX).write_text(compiled.source_digest(source) + "\n",
+                                                                 encoding="ascii")
+            extensions.append(Extension(f"{compiled.COMPILED_AS[folder]}.{name}", [f"{folder}/{name}.py"],
+                                        optional=True,
+                                        # no debug info: the binaries travel inside every FMU
+                                        extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
+        # eq4 is written for the compiler (its annotations are C types); every other module is
+        # compiled as the Python it is: its annotations stay documentation, so that values are
+        # checked by the code's own messages and never converted or refused by the compiler
+        typed = [e for e in extensions if e.name.endswith(".eq4")]
+        plain = [e for e in extensions if not e.name.endswith(".eq4")]
+        generated = (cythonize(typed, build_dir="build/cython", quiet=True,
+                               compiler_directives={"language_level": 3})
+                     + cythonize(plain, build_dir="build/cython", quiet=True,
+                                 compiler_directives={"language_level": 3, "annotation_typing": False}))
+        for ext in generated:
+            if all(_patch_generated(HERE / c) for c in ext.sources if c.endswith(".c")):
+                ext_modules.append(ext)
+            else:
+                print(f"warning: {ext.name} is not compiled (its generated C is not of the form this "
+                      f"build patches); it runs as plain Python")
 
 setup(ext_modules=ext_modules, cmdclass={"build_ext": BuildExt}, distclass=BinaryDistribution)

@@ -35,8 +35,9 @@ terms taken on |delta_a| (a left and a right brake of equal pull give equal drag
 +delta_a and -delta_a mirror each other) and the lateral ones on delta_a.
 
 The equations are written once, in scalar Python, in `eq4` (this module is their public
-interface). That source is compiled by Cython at install time for speed (``COMPILED``),
-runs as plain Python with ``math`` where no compiler was available, and is loaded a
+interface). That source is compiled by Cython at install time for speed (``COMPILED``; a binary
+older than its source is never used, see `compiled`), runs as plain Python with ``math``
+where no compiler was available, and is loaded a
 second time with ``cmath`` for complex-step derivatives (exact Jacobians for trim,
 linearisation and the NDI).
 
@@ -49,10 +50,8 @@ the helpers that return arrays for the analyses (`rhs`, `solve_system`, `system_
 from __future__ import annotations
 
 import functools
-import hashlib
 import importlib.util
 import math
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
@@ -172,22 +171,6 @@ def _load_core(number_type: str):
     return mod
 
 
-def _compiled_core_is_current() -> bool:
-    """Whether the compiled `eq4` was built from the eq4.py that lies beside it."""
-    here = Path(__file__).resolve().parent
-    try:
-        built_from = (here / "eq4.compiled-from").read_text(encoding="ascii").strip()
-        source = (here / "eq4.py").read_bytes()
-    except OSError:
-        return False
-    return hashlib.sha256(source).hexdigest() == built_from
-
-
-if _eq4.COMPILED and not _compiled_core_is_current():
-    warnings.warn("the compiled model core does not match models/eq4.py (edited since the "
-                  "build?); running the Python source instead: reinstall to recompile",
-                  RuntimeWarning, stacklevel=2)
-    _eq4 = _load_core("float")
 _eq4_complex = _load_core("complex")
 COMPILED = _eq4.COMPILED            # true when the Cython-compiled core is in use
 G0 = _eq4.G0

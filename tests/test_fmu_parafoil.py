@@ -494,7 +494,7 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
         package = slave_name[: -len("_slave")]
         slave = sys.modules[slave_name]
         assert slave.Parafoil9DOF.__module__ == slave_name
-        assert slave.Parafoil9DOF.COMPONENT.__module__ == package + ".components"
+        assert slave.Parafoil9DOF.COMPONENT is sys.modules[package + ".components"].ParafoilComponent
         bundled_integrators = sys.modules[package + ".integrators"]
         assert bundled_integrators.integrate_step is not sabotage
         root = Path(fmu_build.MODELS_DIR).resolve().parent
@@ -508,7 +508,7 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
     assert h[-1] == pytest.approx(1000.0 - w_c * 1.0, abs=1e-6)     # a steady glide for 1 s
 
 
-@pytest.mark.filterwarnings("ignore:the compiled model core does not match")
+@pytest.mark.filterwarnings("ignore:the compiled module eq4 does not match")
 def test_two_builds_of_different_code_run_side_by_side(fmu, tmp_path):
     """A build from a modified model (gravity 9.0) and the normal one, in one process.
 

@@ -1,0 +1,124 @@
+"""Which modules the installation compiles, and the guard that keeps a stale binary from
+shadowing its edited source.
+
+The modules listed here are compiled by Cython at install time (setup.py), each from its own
+Python source, when Cython and a C compiler are there: `eq4` with its type annotations (C
+doubles), the others as they are (the interpreter's objects, with the call and attribute
+overhead of the per-step code compiled away). The source is the one truth; the binary is an
+optional speed-up of it, and the arithmetic is the same IEEE arithmetic either way.
+
+Python imports an extension module before a source file of the same name. Each binary is
+therefore stamped at build time with the SHA-256 of the source it was compiled from
+(``<name>.compiled-from`` beside it), and `guard` puts a finder in front of the import system
+that loads the source instead whenever the source no longer has that digest (a source edited
+since the install, or a copy of the package with an edited file). The finder works on the
+package's own name, so it serves the copies of `models` that the FMUs bundle under names of
+their own as well, and keeps such a copy's binaries out of the host's module names. (So that
+a copy imports its own modules and not the host's, setup.py builds the binaries with imports
+resolved relative to the module's own package, as in Python.)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.abc
+import importlib.machinery
+import importlib.util
+import sys
+import warnings
+from pathlib import Path
+
+# the per-step code of every unit: compiled in this package when the build can
+MODELS = ("eq4", "errors", "numerics", "atmosphere", "turbulence", "wind", "integrators", "actuators",
+          "controller", "guidance", "sensors", "components", "sensors_component", "parawing",
+          "parawing_component", "parawing_control")
+# the master's stepping loop (orchestration package)
+ORCHESTRATION = ("master",)
+
+STAMP_SUFFIX = ".compiled-from"
+# the packages the binaries are compiled as (setup.py)
+COMPILED_AS = {"models": "parafoil_cosim.models", "orchestration": "parafoil_cosim.orchestration"}
+
+
+def source_digest(source: Path) -> str:
+    return hashlib.sha256(source.read_bytes()).hexdigest()
+
+
+def is_current(source: Path) -> bool:
+    """Whether the binary beside `source` was compiled from this very text."""
+    try:
+        built_from = source.with_suffix(STAMP_SUFFIX).read_text(encoding="ascii").strip()
+        return source_digest(source) == built_from
+    except OSError:
+        return False
+
+
+def binary_of(source: Path) -> Path | None:
+    """The extension module beside `source` (e.g. eq4.cpython-311-x86_64-linux-gnu.so), or None."""
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        candidate = source.with_name(source.stem + suffix)
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def is_compiled(module) -> bool:
+    """Whether an imported module runs from its binary (not from its Python source)."""
+    return Path(getattr(module, "__file__", "") or "").suffix not in (".py", ".pyc", "")
+
+
+class _ExtensionLoader(importlib.machinery.ExtensionFileLoader):
+    """The normal extension loader, which then takes back one thing a Cython module does
+    beyond it: it enters itself in sys.modules under the name it was compiled as as well
+    (``parafoil_cosim.models.x``), for code that looks its classes' module up by that name while
+    it executes (dataclasses does). Loaded as a bundled copy (an FMU's package), that entry
+    would make the host's later import of its own module return the FMU's copy."""
+
+    def __init__(self, fullname, path, compiled_as):
+        super().__init__(fullname, path)
+        self.compiled_as = compiled_as
+
+    def exec_module(self, module):
+        try:
+            super().exec_module(module)
+        finally:
+            if self.compiled_as != self.name and sys.modules.get(self.compiled_as) is module:
+                del sys.modules[self.compiled_as]
+
+
+class _Guard(importlib.abc.MetaPathFinder):
+    """Finds the listed modules of one package: the binary while it is current (with
+    `_ExtensionLoader`), the Python source when it is not; other names are left to the
+    import system."""
+
+    def __init__(self, package: str, folder: Path, names, compiled_package: str):
+        self.package, self.folder, self.names = package, folder, frozenset(names)
+        self.compiled_package = compiled_package
+
+    def find_spec(self, fullname, path=None, target=None):
+        package, _, name = fullname.rpartition(".")
+        if package != self.package or name not in self.names:
+            return None
+        source = self.folder / f"{name}.py"
+        binary = binary_of(source)
+        if binary is None or not source.is_file():
+            return None
+        if is_current(source):
+            loader = _ExtensionLoader(fullname, str(binary), f"{self.compiled_package}.{name}")
+            return importlib.util.spec_from_file_location(fullname, binary, loader=loader)
+        warnings.warn(f"the compiled module {name} does not match {source.name} (edited since the "
+                      f"build?); running the Python source instead: reinstall to recompile",
+                      RuntimeWarning, stacklevel=2)
+        return importlib.util.spec_from_file_location(fullname, source)
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.package!r})"
+
+
+def guard(package: str, folder, names, compiled_package: str) -> None:
+    """Install the import guard for `names` of `package` (whose files lie in `folder`; the
+    binaries were compiled as modules of `compiled_package`); once per package name."""
+    for finder in sys.meta_path:
+        if isinstance(finder, _Guard) and finder.package == package:
+            return
+    sys.meta_path.insert(0, _Guard(package, Path(folder), names, compiled_package))

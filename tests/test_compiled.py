@@ -1,0 +1,92 @@
+"""The compiled modules: in use where they were built, the same code as their source, and
+never mixed up with another copy of the package (the FMUs bundle the package under names of
+their own, in the host's process)."""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+import parafoil_cosim.models as models
+from parafoil_cosim.fmus import native_build
+from parafoil_cosim.models import compiled
+
+MODELS_DIR = Path(models.__file__).parent
+PURE = os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") in ("1", "true", "yes")
+BUILT = compiled.binary_of(MODELS_DIR / "eq4.py") is not None
+
+
+def _run(code: str, cwd: Path):
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=cwd, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r
+
+
+def test_every_listed_module_runs_from_its_current_binary_where_a_compiler_was_there():
+    if PURE:
+        pytest.skip("PARAFOIL_COSIM_PURE_PYTHON=1: nothing is compiled")
+    if not BUILT and native_build.compiler_command() is None:
+        pytest.skip("no C compiler here")
+    import importlib
+    for name in compiled.MODELS:
+        source = MODELS_DIR / f"{name}.py"
+        assert compiled.binary_of(source) is not None, f"{name} was not compiled"
+        assert compiled.is_current(source), f"the binary of {name} is not the one compiled from {name}.py"
+        assert compiled.is_compiled(importlib.import_module(f"parafoil_cosim.models.{name}")), name
+
+
+@pytest.mark.skipif(not BUILT, reason="the package is not compiled here")
+def test_a_bundled_copy_imports_its_own_modules_and_leaves_the_hosts_alone(tmp_path):
+    """A copy of the package under another name, loaded after the host's modules (as an FMU is
+    in our master's process): its compiled modules import the copy's siblings, it enters no
+    module under the host's names, and the host's later imports get the host's modules."""
+    shutil.copytree(MODELS_DIR, tmp_path / "pfc_copy", ignore=shutil.ignore_patterns("__pycache__"))
+    r = _run(f"""
+        import sys
+        import parafoil_cosim.models.errors as host_errors
+        import parafoil_cosim.models.trim                 # host modules loaded first
+        sys.path.insert(0, {str(tmp_path)!r})
+        import pfc_copy.components as c
+        import pfc_copy.controller as k
+        copy_errors = sys.modules["pfc_copy.errors"]
+        assert c.ModelInputError is copy_errors.ModelInputError
+        assert c.ModelInputError is not host_errors.ModelInputError
+        onboard = k.onboard_model(None)                   # imports .vehicle lazily, inside a function
+        assert type(onboard) is k.ParafoilOnboard
+        assert "pfc_copy.vehicle" in sys.modules
+        for name, mod in list(sys.modules.items()):
+            if name.startswith("parafoil_cosim."):
+                assert "pfc_copy" not in str(getattr(mod, "__file__", "")), name
+        import parafoil_cosim.models.parawing as host_parawing
+        assert "pfc_copy" not in str(host_parawing.PARAWING40_FILE), host_parawing.PARAWING40_FILE
+        assert host_parawing.PARAWING40_FILE.is_file()
+        print("ok")
+    """, tmp_path)
+    assert r.stdout.strip() == "ok"
+
+
+@pytest.mark.skipif(not BUILT, reason="the package is not compiled here")
+def test_an_edited_source_wins_over_its_stale_binary(tmp_path):
+    copy = tmp_path / "pfc_edited"
+    shutil.copytree(MODELS_DIR, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    src = copy / "atmosphere.py"
+    src.write_text(src.read_text() + "\nEDITED_HERE = 42\n")
+    r = _run(f"""
+        import sys, warnings
+        sys.path.insert(0, {str(tmp_path)!r})
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            import pfc_edited.atmosphere as a
+            import pfc_edited.wind as w                   # unedited: its binary
+        assert a.EDITED_HERE == 42 and a.__file__.endswith("atmosphere.py"), a.__file__
+        assert not w.__file__.endswith(".py"), w.__file__
+        messages = [str(x.message) for x in caught]
+        assert any("atmosphere does not match atmosphere.py" in m for m in messages), messages
+        print("ok")
+    """, tmp_path)
+    assert r.stdout.strip() == "ok"

@@ -366,13 +366,14 @@ class ParafoilComponent(Component):
 
     def __init__(self, values: dict | None = None):
         super().__init__(values)
-        from .dynamics import STATE_NAMES
-        from .integrators import SubstepGuard, integrate_step
+        from .dynamics import STATE_NAMES, joint_outputs
+        from .integrators import SubstepGuard, integrate_step, rk4_step_staged
         self.state_names = STATE_NAMES
         self.x: list[float] = [0.0] * len(STATE_NAMES)
         self.params = None
         self.substep_guard = SubstepGuard()
-        self._integrate = integrate_step
+        # bound once: an import inside the per-step methods costs a lookup every call
+        self._integrate, self._rk4_staged, self._joint_outputs = integrate_step, rk4_step_staged, joint_outputs
         self._derived_valid = False
         self.brake = None           # actuators.BrakeActuator, from initialize
 
@@ -421,25 +422,22 @@ class ParafoilComponent(Component):
         super().initialize(t0)
 
     def _publish(self):
-        for name, value in zip(self.state_names, self.x):
-            self.values[name] = value
+        self.values.update(zip(self.state_names, self.x))
         self.values["delta_a_actual"] = self.brake.delta_a
         self._derived_valid = False
 
     def derived(self) -> dict:
         """alpha_p, beta_p, V_a, gamma, ground speed and joint force at the current state (with
         the brake actuator's position; a pass-through's is the command)."""
-        from .dynamics import solve_system_tuple
         val = self.values
         u = [val[n] for n in self.INPUTS]
         if not self.brake.config.passthrough:
             u[0] = self.brake.delta_a
-        sol = solve_system_tuple(self.x, u, self.params)
+        alpha, beta, V, fn, fe, fd = self._joint_outputs(self.x, u, self.params)
         un, ve, wd = self.x[15], self.x[16], self.x[17]
         gs = math.hypot(un, ve)
-        return {"alpha_p": sol.alpha_p, "beta_p": sol.beta_p, "V_a": sol.V_a,
-                "gamma": math.atan2(wd, gs), "ground_speed": gs,
-                "F_c_n": float(sol.F_c[0]), "F_c_e": float(sol.F_c[1]), "F_c_d": float(sol.F_c[2])}
+        return {"alpha_p": alpha, "beta_p": beta, "V_a": V, "gamma": math.atan2(wd, gs), "ground_speed": gs,
+                "F_c_n": fn, "F_c_e": fe, "F_c_d": fd}
 
     def set(self, name: str, value):
         super().set(name, value)
@@ -481,7 +479,7 @@ class ParafoilComponent(Component):
     def _integrate_with_brake(self, x, u, t: float, h: float) -> list:
         """The RK4 sub-steps of a step with the brake actuator's position at each stage's time
         (class docstring); the actuator itself is not moved."""
-        from .integrators import rk4_step_staged
+        rk4_step_staged = self._rk4_staged
         params, brake, cmd = self.params, self.brake, u[0]
         rest = list(u[1:])
         u_start = [brake.delta_a] + rest

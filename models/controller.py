@@ -154,8 +154,15 @@ _MODE_NAMES.update({"open": ControlMode.OPEN_LOOP, "openloop": ControlMode.OPEN_
                     "psi_cmd": ControlMode.HEADING})
 
 
+_MODE_OF_VALUE = {m.value: m for m in ControlMode}
+
+
 def parse_mode(mode) -> ControlMode:
     """A ControlMode from an int (0-3) or a name ('open_loop', 'yaw_rate', 'heading', 'guidance')."""
+    if type(mode) is int or type(mode) is float:     # the per-step case, without the enum's call
+        m = _MODE_OF_VALUE.get(mode)
+        if m is not None:
+            return m
     if isinstance(mode, ControlMode):
         return mode
     if isinstance(mode, str):

@@ -224,6 +224,12 @@ def solve_system_tuple(x, u, params: ModelParams) -> SystemSolution:
                           tuple(fa), tuple(fb))
 
 
+def joint_outputs(x, u, params: ModelParams) -> tuple:
+    """(alpha_p, beta_p, V_a, F_c north, east, down) of `solve_system_tuple`, as one flat tuple
+    (the plant's derived outputs, every step)."""
+    return _evaluate(x, u, params.packed, _eq4.JOINT)
+
+
 def solve_system(x, u, params: ModelParams) -> SystemSolution:
     """`solve_system_tuple` with the vectors as numpy arrays (for the analyses; imports numpy)."""
     import numpy as np

@@ -79,6 +79,7 @@ RHS = 0          # the 18 state derivatives
 SOLUTION = 1     # (z of eq. 4, auxiliary signals)
 MATRICES = 2     # (A as a flat list of 144, B, kinematic rates, auxiliary signals)
 YAW_AFFINE = 3   # (r0, r_odd, r_even): r_p_dot = r0 + r_odd delta_a + r_even |delta_a|
+JOINT = 4        # (alpha_p, beta_p, V_a, F_c north, east, down): the plant's derived outputs
 
 @cython.cfunc
 @cython.inline
@@ -137,7 +138,7 @@ def evaluate(x, u, packed, what):
     """Evaluate the model at state x (18) and input u (6); `what` selects the result.
 
     x, u: sequences of numbers (floats, or complex for complex step); packed: the
-    tuple from `dynamics.model_params`. See RHS, SOLUTION, MATRICES, YAW_AFFINE.
+    tuple from `dynamics.model_params`. See RHS, SOLUTION, MATRICES, YAW_AFFINE, JOINT.
     """
     # typed locals for the compiler (plain Python ignores these annotations)
     php: cython.double; thp: cython.double; psp: cython.double
@@ -492,6 +493,8 @@ def evaluate(x, u, packed, what):
             z9 = p11 * fp0 + p21 * fp1 + p31 * fp2
             z10 = p12 * fp0 + p22 * fp1 + p32 * fp2
             z11 = p13 * fp0 + p23 * fp1 + p33 * fp2
+            if what == JOINT:
+                return (alpha, beta, V, z9, z10, z11)
             return ((z0, z1_, z2_, z3, z4, z5, z6, z7, z8, z9, z10, z11),
                     (alpha, beta, V, (FAx, FAy, FAz), (FBx, FBy, FBz)))
 

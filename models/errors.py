@@ -20,7 +20,7 @@ def require_finite(name, value):
         v = float(value)
     except (TypeError, ValueError):
         raise ModelInputError(f"{name} = {value!r} is not a number") from None
-    if v != v or v in (float("inf"), float("-inf")):
+    if v - v != 0.0:        # NaN or +-inf (inf - inf is NaN); 0.0 for every finite v
         raise ModelInputError(f"{name} = {v} is not finite; expected a finite number")
     return v
 

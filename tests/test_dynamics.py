@@ -135,6 +135,18 @@ def _random_points(glide, n, seed=7):
         yield x.tolist(), u
 
 
+def test_the_plants_joint_outputs_are_the_assembled_systems_joint_force(params, glide):
+    """The flat (alpha_p, beta_p, V_a, F_c) the plant publishes every step: F_c is the last
+    three unknowns of the assembled 12x12 system (LAPACK), the air data the solution's."""
+    for x, u in _random_points(glide, 20, seed=11):
+        A, B = dyn.system_matrices(x, u, params)
+        z = np.linalg.solve(A, B)
+        alpha, beta, V, fn, fe, fd = dyn.joint_outputs(x, u, params)
+        np.testing.assert_allclose([fn, fe, fd], z[9:12], rtol=1e-9, atol=1e-8)
+        sol = dyn.solve_system_tuple(x, u, params)
+        assert (alpha, beta, V) == (sol.alpha_p, sol.beta_p, sol.V_a)
+
+
 def test_block_elimination_solves_the_assembled_system_everywhere(params, glide):
     """The closed-form elimination of eq. 4 equals LAPACK on the assembled 12x12 system, and
     the NDI's affine yaw terms equal the r_p_dot row of A^-1 applied to B and its partials."""

@@ -66,7 +66,7 @@ def profile(spec):
     for unit in cs.units.values():
         _instrument(unit, totals)
     cs.step()
-    n = spec.n_steps
+    n = cs._last[1] + 1             # the steps taken (a stop condition may end the flight early)
     wall = cs.wall
     cs.finish()
     return wall, n, totals, list(cs.units)
@@ -82,7 +82,7 @@ def main():
     fmus = ensure_fmus(args.fmus, sorted(set(sc.system.components.values())))
     folder = str(next(iter(fmus.values())).parent)
     tick, wrapper = _timer_cost()
-    print(f"{sc.name}: {sc.n_steps} steps at h = {sc.step} s, fastest of {args.repeat} per backend; "
+    print(f"{sc.name}: up to {sc.n_steps} steps at h = {sc.step} s, fastest of {args.repeat} per backend; "
           f"the timers add {tick * 1e6:.2f} us to what a call measures and {wrapper * 1e6:.2f} us to the "
           f"step per call, both subtracted")
     for backend in ("fmu", "direct"):
@@ -94,7 +94,7 @@ def main():
         wall, n, totals, order = best
         per = {k: (v / n - tick) * 1e6 for k, v in totals.items()}
         print(f"\n{backend} backend: {wall:.3f} s for {n} steps = {wall / n * 1e6:.1f} us a step "
-              f"({sc.stop_time / wall:.0f}x real time with the timers)")
+              f"({n * sc.step / wall:.0f}x real time with the timers)")
         print(f"  {'unit':12s} {'set inputs':>11s} {'step':>8s} {'get outputs':>12s} {'total':>8s}   (us a step)")
         used = 0.0
         for inst in order:

@@ -13,6 +13,10 @@ import tempfile
 import time
 from pathlib import Path
 
+# imported before any FMU is loaded: a loaded FMU puts its resources folder, with the copy of
+# pythonfmu it carries (no binaries in it), in front of sys.path
+from pythonfmu.builder import FmuBuilder
+
 _SCRIPT = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
@@ -36,8 +40,6 @@ class {name}(Fmi2Slave):
 
 def build_trivial(folder: Path, name: str, n_in: int, n_out: int) -> Path:
     """A trivial pythonfmu FMU `name`.fmu in `folder` (pythonfmu's builder and binary)."""
-    from pythonfmu.builder import FmuBuilder
-
     script = folder / f"{name}.py"
     script.write_text(_SCRIPT.format(name=name, n_in=n_in, n_out=n_out), encoding="utf-8")
     return Path(FmuBuilder.build_FMU(script, dest=folder))

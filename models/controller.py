@@ -657,7 +657,7 @@ class NDIController:
 def _check_state_fast(x) -> list:
     """The 18 states as a list of floats; raises ModelInputError naming a non-finite one."""
     try:
-        x = [float(v) for v in x]
+        x = list(map(float, x))
     except (TypeError, ValueError):
         raise ModelInputError(f"controller: state {x!r} is not a sequence of {N_STATES} numbers") from None
     if len(x) != N_STATES:

@@ -662,6 +662,8 @@ class LandingGuidance:
         self.site_search_angle = require_range("site_search_angle", site_search_angle, 0.0, math.pi, "rad")
         self.planned_touchdown: tuple[float, float] = (self.config.target_n, self.config.target_e)
         self.planned_area: Optional[str] = None
+        # the site's class of the target, which every update plans first (neither moves)
+        self._target_area = None if site is None else site.classify(self.config.target_n, self.config.target_e)
         self.reset()
 
     def reset(self) -> None:
@@ -867,7 +869,12 @@ class LandingGuidance:
     # ---- landing site ---------------------------------------------------------------------
     def _plan(self, n, e) -> None:
         self.planned_touchdown = (n, e)
-        self.planned_area = None if self.site is None else self.site.classify(n, e)
+        if self.site is None:
+            self.planned_area = None
+        elif n == self.config.target_n and e == self.config.target_e:
+            self.planned_area = self._target_area
+        else:
+            self.planned_area = self.site.classify(n, e)
 
     def _site_course(self, n, e, h, chi_ref, va, ws, wn, we, nearest_target: bool) -> Optional[float]:
         """The ground course to fly instead of chi_ref so that the straight glide touches down
@@ -882,7 +889,7 @@ class LandingGuidance:
 
         p = touchdown(chi_ref)
         self._plan(*p)
-        if site.classify(*p) in GRASS and site.grass_depth(*p) >= 0.5 * self.site_margin:
+        if self.planned_area in GRASS and site.grass_depth(*p) >= 0.5 * self.site_margin:
             return None
         tn, te = cfg.target_n, cfg.target_e
         step = math.radians(2.0)

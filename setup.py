@@ -11,7 +11,7 @@ PARAFOIL_COSIM_PURE_PYTHON=1 is set, the package installs and runs as plain Pyth
 FMU build falls back to pythonfmu's prebuilt binary (it says so).
 """
 
-import hashlib
+import importlib.machinery
 import importlib.util
 import os
 from pathlib import Path
@@ -44,6 +44,7 @@ class BuildExt(build_ext):
         try:
             super().build_extension(ext)
         except Exception as exc:  # noqa: BLE001 - a compiler error of any kind
+            _disown(ext.name, [Path(self.get_ext_fullpath(ext.name))], [Path(self.build_lib)])
             print(f"warning: {ext.name} was not compiled ({type(exc).__name__}: {exc}); it runs as "
                   f"plain Python")
 
@@ -51,7 +52,9 @@ class BuildExt(build_ext):
         try:
             super().run()
         except Exception as exc:  # noqa: BLE001 - e.g. no compiler at all (not a CompileError)
-            # the model core runs as plain Python without it (models/dynamics.py)
+            # the modules run as plain Python without it (models/compiled.py)
+            for ext in self.extensions:
+                _disown(ext.name, [Path(self.get_ext_fullpath(ext.name))], [Path(self.build_lib)])
             print(f"warning: the compiled modules were not built ({type(exc).__name__}: {exc}); "
                   f"they run as plain Python")
         if PURE:
@@ -71,6 +74,18 @@ class BinaryDistribution(Distribution):
 
     def has_ext_modules(self):
         return not PURE
+
+
+def _disown(ext_name: str, binaries, build_libs=()) -> None:
+    """No binary may claim a source it was not compiled from: a module that is not compiled
+    loses its stamp (so that a binary of an earlier build is never taken for current, see
+    models/compiled.py) and any binary an earlier build left."""
+    package, _, name = ext_name.rpartition(".")
+    folder = package.rsplit(".", 1)[-1]
+    stamps = [HERE / folder / f"{name}.compiled-from"]
+    stamps += [Path(lib) / "parafoil_cosim" / folder / f"{name}.compiled-from" for lib in build_libs]
+    for path in list(binaries) + stamps:
+        path.unlink(missing_ok=True)
 
 
 def _compiled_modules():
@@ -136,6 +151,11 @@ if not PURE:
             if all(_patch_generated(HERE / c) for c in ext.sources if c.endswith(".c")):
                 ext_modules.append(ext)
             else:
+                folder, name = ext.name.split(".")[-2:]
+                builds = list((HERE / "build").glob("lib*"))
+                _disown(ext.name, [d / f"{name}{suffix}" for d in [HERE / folder]
+                                   + [b / "parafoil_cosim" / folder for b in builds]
+                                   for suffix in importlib.machinery.EXTENSION_SUFFIXES], builds)
                 print(f"warning: {ext.name} is not compiled (its generated C is not of the form this "
                       f"build patches); it runs as plain Python")
 

@@ -14,3 +14,7 @@ def cfunc(f):
 
 def inline(f):
     return f
+
+
+def locals(**types):        # noqa: A001 - the name of Cython's decorator
+    return lambda f: f

@@ -136,6 +136,18 @@ from .controller import wrap_angle
 from .errors import ModelInputError, require_finite, require_range
 from .landing_site import ALTERNATE, GRASS, OUTSIDE, PRIMARY, RUNWAY, LandingSite
 
+try:
+    import cython
+except ImportError:          # Cython absent at run time (e.g. inside an FMU): plain Python
+    from . import _cython_shim as cython
+
+# the pure geometry below is typed for the compiler (C doubles, libm: the functions Python's
+# math calls, so the values are the same); uncompiled, the annotations are inert
+if cython.compiled:
+    from cython.cimports.libc.math import asin, atan, atan2, cos, log, sin, sqrt
+else:
+    from math import asin, atan, atan2, cos, log, sin, sqrt
+
 TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
 V_MIN = 0.5          # m/s, floor of the measured horizontal airspeed
@@ -150,30 +162,33 @@ _IU, _IV, _IW = 15, 16, 17
 
 # ----- pure geometry -------------------------------------------------------------------
 
+@cython.locals(n0=cython.double, e0=cython.double, n1=cython.double, e1=cython.double)
 def bearing(n0: float, e0: float, n1: float, e1: float) -> float:
     """Course from (n0, e0) to (n1, e1) [rad], clockwise from north."""
-    return math.atan2(e1 - e0, n1 - n0)
+    return atan2(e1 - e0, n1 - n0)
 
 
+@cython.locals(course=cython.double, airspeed=cython.double, wind_n=cython.double, wind_e=cython.double, w_perp=cython.double, s=cython.double)
 def wind_corrected_heading(course: float, airspeed: float, wind_n: float, wind_e: float) -> float:
     """Heading that makes the ground track follow `course` (wind triangle).
 
     The wind component across the course, W_perp, must be cancelled by V_a sin(psi - chi);
     if |W_perp| >= V_a the heading points straight across the wind (best effort).
     """
-    w_perp = -wind_n * math.sin(course) + wind_e * math.cos(course)
+    w_perp = -wind_n * sin(course) + wind_e * cos(course)
     s = w_perp / max(airspeed, V_MIN)
     s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-    return wrap_angle(course - math.asin(s))
+    return wrap_angle(course - asin(s))
 
 
+@cython.locals(course=cython.double, airspeed=cython.double, wind_n=cython.double, wind_e=cython.double, c=cython.double, s=cython.double, w_par=cython.double, w_perp=cython.double, v2=cython.double, gs=cython.double)
 def ground_speed_along(course: float, airspeed: float, wind_n: float, wind_e: float) -> float:
     """Ground speed achieved along `course` when the heading is wind-corrected [m/s] (floored)."""
-    c, s = math.cos(course), math.sin(course)
+    c, s = cos(course), sin(course)
     w_par = wind_n * c + wind_e * s
     w_perp = -wind_n * s + wind_e * c
     v2 = airspeed * airspeed - w_perp * w_perp
-    gs = w_par + math.sqrt(v2) if v2 > 0.0 else w_par
+    gs = w_par + sqrt(v2) if v2 > 0.0 else w_par
     return gs if gs > GS_MIN else GS_MIN
 
 
@@ -187,6 +202,7 @@ def homing_heading(n: float, e: float, target_n: float, target_e: float, airspee
     return wind_corrected_heading(chi, airspeed, wind_n, wind_e)
 
 
+@cython.locals(n=cython.double, e=cython.double, point_n=cython.double, point_e=cython.double, course=cython.double, k_path=cython.double, chi_inf=cython.double, c=cython.double, s=cython.double, dn=cython.double, de=cython.double, along=cython.double, cross=cython.double)
 def line_following_course(n: float, e: float, point_n: float, point_e: float, course: float,
                           k_path: float, chi_inf: float) -> tuple[float, float, float]:
     """Vector-field course toward a straight line through `point` with direction `course`.
@@ -194,11 +210,11 @@ def line_following_course(n: float, e: float, point_n: float, point_e: float, co
     Returns (desired course, cross-track error e (positive right of the line), along-track
     position a (positive ahead of the point)).
     """
-    c, s = math.cos(course), math.sin(course)
+    c, s = cos(course), sin(course)
     dn, de = n - point_n, e - point_e
     along = dn * c + de * s
     cross = -dn * s + de * c
-    return course - chi_inf * (2.0 / math.pi) * math.atan(k_path * cross), cross, along
+    return course - chi_inf * (2.0 / math.pi) * atan(k_path * cross), cross, along
 
 
 def orbit_course(n: float, e: float, center_n: float, center_e: float, radius: float,
@@ -349,6 +365,7 @@ def uturn_heading_command(psi_p: float, psi_final: float, turn_dir: int,
     return wrap_angle(psi_p + turn_dir * min(rem, HALF_PI)), False
 
 
+@cython.locals(h_from=cython.double, h_to=cython.double, z0=cython.double, top=cython.double, bot=cython.double, ln_top=cython.double, mean=cython.double)
 def log_shear_mean_factor(h_from: float, h_to: float, z0: float) -> float:
     """Height-mean of a logarithmic wind profile u(z) = u(h_from) ln(z/z0) / ln(h_from/z0)
     over the heights [h_to, h_from] still to be descended, as a fraction of u(h_from)
@@ -359,11 +376,11 @@ def log_shear_mean_factor(h_from: float, h_to: float, z0: float) -> float:
         return 1.0
     top = max(h_from, z0)
     bot = min(max(h_to, z0), top)
-    ln_top = math.log(top / z0)
+    ln_top = log(top / z0)
     if top - bot <= 1e-9 or ln_top <= 0.0:
         return 1.0
     # integral of ln(z/z0) dz = z ln(z/z0) - z
-    mean = ((top * ln_top - top) - (bot * math.log(bot / z0) - bot)) / (top - bot)
+    mean = ((top * ln_top - top) - (bot * log(bot / z0) - bot)) / (top - bot)
     return max(0.0, min(1.0, mean / ln_top))
 
 

@@ -90,3 +90,39 @@ def test_an_edited_source_wins_over_its_stale_binary(tmp_path):
         print("ok")
     """, tmp_path)
     assert r.stdout.strip() == "ok"
+
+
+def _plain_copy(module_name: str):
+    """The module's Python source loaded as a second, uncompiled module of the same package."""
+    import importlib.util
+    source = MODELS_DIR / f"{module_name}.py"
+    spec = importlib.util.spec_from_file_location(f"parafoil_cosim.models._plain_{module_name}", source)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod            # dataclasses look their module up while it executes
+    try:
+        spec.loader.exec_module(mod)
+    finally:
+        del sys.modules[spec.name]
+    return mod
+
+
+def test_the_typed_guidance_geometry_is_its_python_source_bit_for_bit():
+    """The guidance's pure geometry is typed for the compiler (C doubles and libm); Python's
+    math calls the same libm, so the compiled functions return the very same floats as the
+    source run by the interpreter, over headings, winds and airspeeds of every quadrant."""
+    import numpy as np
+
+    from parafoil_cosim.models import guidance
+    plain = _plain_copy("guidance")
+    assert not compiled.is_compiled(plain)
+    rng = np.random.default_rng(3)
+    for _ in range(2000):
+        course, n, e, pn, pe = rng.uniform(-7.0, 7.0), *rng.normal(0.0, 300.0, 4)
+        va, wn, we = rng.uniform(0.0, 15.0), *rng.normal(0.0, 6.0, 2)
+        h_from, h_to, z0 = rng.uniform(0.0, 600.0), rng.uniform(0.0, 30.0), rng.choice([0.0, 0.05, 2.0])
+        for f, args in (("bearing", (n, e, pn, pe)),
+                        ("wind_corrected_heading", (course, va, wn, we)),
+                        ("ground_speed_along", (course, va, wn, we)),
+                        ("line_following_course", (n, e, pn, pe, course, 1 / 40, 1.05)),
+                        ("log_shear_mean_factor", (h_from, h_to, z0))):
+            assert getattr(guidance, f)(*args) == getattr(plain, f)(*args), (f, args)

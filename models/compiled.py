@@ -69,7 +69,7 @@ def is_compiled(module) -> bool:
 
 class _ExtensionLoader(importlib.machinery.ExtensionFileLoader):
     """The normal extension loader, which then takes back one thing a Cython module does
-    beyond it: it enters itself in sys.modules under the name it was compiled as as well
+    beyond it: it also enters itself in sys.modules under the name it was compiled as
     (``parafoil_cosim.models.x``), for code that looks its classes' module up by that name while
     it executes (dataclasses does). Loaded as a bundled copy (an FMU's package), that entry
     would make the host's later import of its own module return the FMU's copy."""

@@ -425,7 +425,7 @@ def _fmu_info(path):
         except Exception as exc:  # noqa: BLE001 - fmpy raises what the zip or XML parser raise
             raise RunSpecError(f"FMU {str(path)!r} cannot be read: {type(exc).__name__}: {exc}") from None
         info = _FMU_INFO[key] = (md, sha256_file(path))
-        if len(_FMU_INFO) > 64:                 # rebuilt FMUs: keep the newest only
+        if len(_FMU_INFO) > 64:                 # rebuilt FMUs: keep the 64 newest entries
             del _FMU_INFO[next(iter(_FMU_INFO))]
     return info
 

@@ -798,6 +798,9 @@ class ControllerComponent(Component):
         from .dynamics import STATE_NAMES
         self.state_names = STATE_NAMES
         self._state_getter = itemgetter(*STATE_NAMES)
+        self._i_theta = STATE_NAMES.index("theta_p")
+        from .controller import check_pitch, parse_mode
+        self._check_pitch, self._parse_mode = check_pitch, parse_mode
         self.ctrl = None
 
     def initialize(self, t0: float = 0.0):
@@ -837,11 +840,14 @@ class ControllerComponent(Component):
     def do_step(self, t: float, h: float):
         val = self.values
         self._check_inputs(val, t)
-        mode = val["mode"]
         x = list(self._state_getter(val))
-        out = self.ctrl.command(x, val["delta_s"], (val["wind_n"], val["wind_e"], val["wind_d"]), val["rho"],
-                                mode=mode, delta_a=val["delta_a_open"], r_cmd=val["r_cmd"],
-                                psi_cmd=val["psi_cmd"], dt=h)
+        # the input check covers what `command` checks but the pitch: the checked entry point
+        self._check_pitch(x[self._i_theta])
+        u = [0.0, val["delta_s"], val["wind_n"], val["wind_e"], val["wind_d"], val["rho"]]
+        if not 0.0 <= h < math.inf:
+            raise ModelInputError(f"{self.MODEL_NAME}: step h = {h!r} s; expected a finite time >= 0")
+        out = self.ctrl.command_checked(x, u, self._parse_mode(val["mode"]), val["delta_a_open"], val["r_cmd"],
+                                        val["psi_cmd"], 0.0, h)
         val["delta_a"] = out.delta_a
         val["r_cmd_used"] = out.r_cmd
         val["psi_cmd_used"] = out.psi_cmd

@@ -467,10 +467,21 @@ class NDIController:
         Raises ModelInputError for a non-finite or mis-sized state, a non-finite command,
         an unknown mode, a negative dt, or delta_s/rho out of range.
         """
+        m = parse_mode(mode)
+        x = check_state(x)
+        u = _plant_inputs(delta_s, wind_ned, rho)
+        return self.command_checked(x, u, m, delta_a, r_cmd, psi_cmd, r_cmd_dot, _check_dt(dt))
+
+    def command_checked(self, x: list, u: list, m: ControlMode, delta_a: float, r_cmd: float,
+                        psi_cmd: float, r_cmd_dot: float, dt: float) -> ControlOutput:
+        """`command` with its arguments already checked, positionally: x a list of 18 finite
+        floats with a pitch that passes `check_pitch` (`check_state`), u the plant's inputs
+        [0, delta_s, wind n, e, d, rho] within `dynamics.INPUT_RANGES`, m a ControlMode, dt a
+        finite time >= 0 (the commands are checked here, where the mode uses them). The
+        controller component's input check covers all of this once per step."""
         sampled = dt != 0.0
-        out, obs = self.evaluate(x, delta_s, wind_ned, rho, self._obs if sampled else None, mode=mode,
-                                 delta_a=delta_a, r_cmd=r_cmd, psi_cmd=psi_cmd, r_cmd_dot=r_cmd_dot, dt=dt,
-                                 reel=self._reel if sampled else None)
+        out, obs = self._evaluate(x, u, m, delta_a, r_cmd, psi_cmd, r_cmd_dot, dt,
+                                  self._obs if sampled else None, self._reel if sampled else None)
         if sampled:
             self._obs = obs
             if self._reel is not None:
@@ -490,10 +501,12 @@ class NDIController:
         command is not rate-limited and the observer, if given, takes the command as the
         line's position."""
         m = parse_mode(mode)
-        x = _check_state_fast(x)
-        dt = require_finite("dt", dt)
-        if dt < 0.0:
-            raise ModelInputError(f"dt = {dt} s; expected the time since the previous call, >= 0")
+        x = check_state(x)
+        u = _plant_inputs(delta_s, wind_ned, rho)
+        return self._evaluate(x, u, m, delta_a, r_cmd, psi_cmd, r_cmd_dot, _check_dt(dt), observer, reel)
+
+    def _evaluate(self, x, u, m, delta_a, r_cmd, psi_cmd, r_cmd_dot, dt, observer, reel):
+        """`evaluate` on checked arguments (`command_checked`)."""
         cfg = self.config
         # the reel's predicted position now (reel controllers, sampled)
         p = None
@@ -504,8 +517,7 @@ class NDIController:
             out_da, sat = clip_brake(da, self.delta_max)
             return ControlOutput(out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m,
                                  reel_position=out_da if p is None else p), None
-        rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd,
-                                                             r_cmd_dot, dt)
+        rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, u, m, r_cmd, psi_cmd, r_cmd_dot, dt)
         r_p = x[_I_R]
         d_hat = 0.0
         z = r_p
@@ -537,9 +549,9 @@ class NDIController:
         m = parse_mode(mode)
         if m not in (ControlMode.YAW_RATE, ControlMode.HEADING):
             raise ModelInputError(f"evaluate_continuous: mode {m.name.lower()}; expected yaw_rate or heading")
-        x = _check_state_fast(x)
-        rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd,
-                                                             r_cmd_dot, 0.0)
+        x = check_state(x)
+        u = _plant_inputs(delta_s, wind_ned, rho)
+        rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, u, m, r_cmd, psi_cmd, r_cmd_dot, 0.0)
         d_hat = self.config.omega_d * (x[_I_R] - float(z))
         out = self._inverted(rd - d_hat, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat)
         return out, ya.at(out.delta_a) + d_hat
@@ -549,16 +561,16 @@ class NDIController:
         """(z, a) of the observer at rest at an equilibrium of the loop flown with delta_a:
         z_dot = 0 needs d_hat = -a, a = r_p_dot_model(x, delta_a), so z = r_p + a / L with
         L = `observer_gain`(omega_d, dt) (dt = 0: the continuous observer)."""
-        x = _check_state_fast(x)
+        x = check_state(x)
         u = _plant_inputs(delta_s, wind_ned, rho)
         ya = self.onboard.yaw_affine(x, u[1], u[2:5], u[5])
         a = ya.at(delta_a)
         return x[_I_R] + a / observer_gain(self.config.omega_d, dt), a
 
-    def _law(self, x, delta_s, wind_ned, rho, m, r_cmd, psi_cmd, r_cmd_dot, dt):
-        """Desired yaw acceleration (eq. 23, with eq. 28-29 in modes 2-3) and the affine terms."""
+    def _law(self, x, u, m, r_cmd, psi_cmd, r_cmd_dot, dt):
+        """Desired yaw acceleration (eq. 23, with eq. 28-29 in modes 2-3) and the affine terms
+        (x and the plant's inputs u checked)."""
         cfg = self.config
-        u = _plant_inputs(delta_s, wind_ned, rho)
         g_out = None
         psi_dot_d = 0.0
         if m is ControlMode.YAW_RATE:
@@ -654,7 +666,7 @@ class NDIController:
             self._reel = reel
 
 
-def _check_state_fast(x) -> list:
+def check_state(x) -> list:
     """The 18 states as a list of floats; raises ModelInputError naming a non-finite one."""
     try:
         x = list(map(float, x))
@@ -667,10 +679,22 @@ def _check_state_fast(x) -> list:
         for i, v in enumerate(x):
             if not math.isfinite(v):
                 raise ModelInputError(f"controller: state {STATE_NAMES[i]} = {v} is not finite")
-    if abs(math.cos(x[_I_THETA])) < 1e-6:
-        raise ModelInputError(f"controller: theta_p = {math.degrees(x[_I_THETA]):.3f} deg; Euler angles "
-                              f"are singular at +-90 deg pitch")
+    check_pitch(x[_I_THETA])
     return x
+
+
+def check_pitch(theta_p: float) -> None:
+    """Raise ModelInputError where the Euler angles are singular (theta_p at +-90 deg)."""
+    if abs(math.cos(theta_p)) < 1e-6:
+        raise ModelInputError(f"controller: theta_p = {math.degrees(theta_p):.3f} deg; Euler angles "
+                              f"are singular at +-90 deg pitch")
+
+
+def _check_dt(dt) -> float:
+    dt = require_finite("dt", dt)
+    if dt < 0.0:
+        raise ModelInputError(f"dt = {dt} s; expected the time since the previous call, >= 0")
+    return dt
 
 
 def _plant_inputs(delta_s, wind_ned, rho) -> list:

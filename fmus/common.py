@@ -691,9 +691,7 @@ class AdapterBase(Fmi2Slave):
                 names = (self._SET_CACHE.get(vrs) or self._batched_setter(vrs)) if type(vrs) is tuple \
                     else self._batched_setter(vrs, cache=False)
                 if names is not None:
-                    store = self._store
-                    for name, value in zip(names, values):
-                        store[name] = value
+                    self._store.update(zip(names, values))
                     self._lazy_dirty = True
                     return None
         self._set_checked(vrs, values, REAL)

@@ -64,9 +64,9 @@ class BuildExt(build_ext):
         else:
             dest = Path(self.build_lib) / "parafoil_cosim" / "fmus" / "native"
         nb = _native_build()
-        built, message = nb.compile_binary(dest)
-        # optional, like the compiled model core: the FMU build says what it falls back to
-        print(("" if built else "warning: the FMUs' FMI binary was not built: ") + message)
+        for built, message in nb.compile_binaries(dest):      # the FMI 2.0 and 3.0 binaries
+            # optional, like the compiled model core: the FMU build says what it falls back to
+            print(("" if built else "warning: the FMUs' FMI binary was not built: ") + message)
 
 
 class BinaryDistribution(Distribution):

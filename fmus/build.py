@@ -85,13 +85,30 @@ class BuildError(RuntimeError):
     """The FMU could not be built or does not validate."""
 
 
-def fmi_binary() -> tuple[Optional[Path], str]:
-    """The project's FMI binary for this platform (compiled at install), or (None, why not)."""
+FMI_VERSIONS = (2, 3)
+# where each version's binary for Linux x86_64 goes in an FMU (FMI 3.0 names platforms by
+# architecture and operating system)
+BINARY_FOLDER = {2: "linux64", 3: "x86_64-linux"}
+_FMI_VERSION_LINE = re.compile(r"^FMI_VERSION = 2$", re.MULTILINE)
+
+
+def fmi_binary(fmi_version: int = 2) -> tuple[Optional[Path], str]:
+    """The project's FMI binary (of `fmi_version`) for this platform (compiled at install), or
+    (None, why not)."""
     from . import native_build
 
     if native_build.platform_folder() is None:
         return None, f"no port of the project's binary to {sys.platform}"
-    return native_build.installed_binary()
+    return native_build.installed_binary(fmi_version=fmi_version)
+
+
+def check_fmi_version(fmi_version) -> int:
+    """2 or 3 (also given as '2', '2.0', '3', '3.0'); BuildError otherwise."""
+    text = str(fmi_version).strip()
+    for v in FMI_VERSIONS:
+        if text in (str(v), f"{v}.0"):
+            return v
+    raise BuildError(f"FMI version {fmi_version!r}: expected 2 (FMI 2.0) or 3 (FMI 3.0)")
 
 
 def _checked_document_json(path: Path, load, what: str) -> bytes:
@@ -185,7 +202,7 @@ def _isolated_import_state(prefix: str):
 
 
 def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validate: bool = True,
-              binary: str = "auto", parawing_file=None) -> Path:
+              binary: str = "auto", parawing_file=None, fmi_version: int = 2) -> Path:
     """Build one FMU into out_dir/<name>.fmu and return its path.
 
     ``vehicle_file``: the built-in vehicle of the parafoil plant and the controller (TOML or
@@ -194,9 +211,13 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
     to bundle (default: the one this module belongs to; tests use a modified copy).
     ``binary``: "auto" (the project's binary where it was compiled, else pythonfmu's with a
     warning), "project" (an error if it is missing) or "pythonfmu".
+    ``fmi_version``: 2 (FMI 2.0) or 3 (FMI 3.0: the same slave and model code, the adapter base
+    bundled with FMI_VERSION = 3, the project's FMI 3.0 binary, which is required: pythonfmu3's
+    cannot load these slaves).
     """
     from pythonfmu.builder import FmuBuilder
 
+    fmi_version = check_fmi_version(fmi_version)
     if name not in FMU_SPECS:
         raise BuildError(f"unknown FMU {name!r}; available: {', '.join(FMU_SPECS)}")
     spec = FMU_SPECS[name]
@@ -215,9 +236,17 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
 
     if binary not in ("auto", "project", "pythonfmu"):
         raise BuildError(f"binary {binary!r}: expected 'auto', 'project' or 'pythonfmu'")
-    own_binary, binary_note = (None, "pythonfmu's binary requested") if binary == "pythonfmu" else fmi_binary()
-    if own_binary is None and binary == "project":
-        raise BuildError(f"the project's FMI binary is not available: {binary_note}")
+    if fmi_version == 3:
+        if binary == "pythonfmu":
+            raise BuildError("an FMI 3.0 FMU carries the project's FMI 3.0 binary; pythonfmu's binaries "
+                             "are FMI 2.0 (and pythonfmu3's finds no slave class derived as these are)")
+        common = _FMI_VERSION_LINE.sub("FMI_VERSION = 3", common, count=1)
+        if "\nFMI_VERSION = 3\n" not in common:
+            raise BuildError("fmus/common.py must contain exactly one line 'FMI_VERSION = 2'")
+    own_binary, binary_note = (None, "pythonfmu's binary requested") if binary == "pythonfmu" \
+        else fmi_binary(fmi_version)
+    if own_binary is None and (binary == "project" or fmi_version == 3):
+        raise BuildError(f"the project's FMI {fmi_version}.0 binary is not available: {binary_note}")
 
     resources: dict[str, bytes] = {}
     vehicle_name = None
@@ -253,7 +282,9 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
             "slave_module": slave_module, "tag": tag,
             "vehicle": vehicle_name, "pythonfmu": pythonfmu.__version__,
             "python_built_with": sys.version.split()[0],
-            "fmi_binary_linux64": "parafoil-cosim fmi2_python" if own_binary is not None else "pythonfmu",
+            "fmi_version": f"{fmi_version}.0",
+            f"fmi_binary_{BINARY_FOLDER[fmi_version]}": f"parafoil-cosim fmi{fmi_version}_python"
+            if own_binary is not None else "pythonfmu",
             "built": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     resources["build_info.json"] = json.dumps(info, indent=1).encode("utf-8")
 
@@ -274,13 +305,17 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
             except Exception as exc:
                 raise BuildError(f"pythonfmu could not build {name}: {type(exc).__name__}: {exc}") from exc
     built = Path(built)
-    if own_binary is not None:
+    if fmi_version == 3:
+        # pythonfmu zipped its FMI 2.0 binaries and their sources: none of them serves FMI 3.0
+        _replace_binary(built, f"binaries/{BINARY_FOLDER[3]}/{name}.so", own_binary,
+                        drop=lambda m: m.startswith(("binaries/", "sources/")))
+    elif own_binary is not None:
         _replace_binary(built, f"binaries/linux64/{name}.so", own_binary)
     else:
         import warnings
         warnings.warn(f"{name}.fmu carries pythonfmu's Linux binary ({binary_note}): C/C++ hosts "
                       f"then need the environment of `parafoil-cosim fmu-env`", stacklevel=2)
-    _check_archive(built, spec, slave_module)
+    _check_archive(built, spec, slave_module, fmi_version)
     if validate:
         from fmpy.validation import validate_fmu
 
@@ -290,12 +325,13 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
     return built
 
 
-def _replace_binary(fmu: Path, member: str, binary: Path) -> None:
-    """Rewrite the archive with `member` replaced by the file `binary`."""
+def _replace_binary(fmu: Path, member: str, binary: Path, drop=None) -> None:
+    """Rewrite the archive with `member` replaced by the file `binary` (and without the members
+    for which `drop` is true)."""
     tmp = fmu.with_suffix(".fmu.tmp")
     with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
         for item in src.infolist():
-            if item.filename != member:
+            if item.filename != member and not (drop is not None and drop(item.filename)):
                 dst.writestr(item, src.read(item.filename))
         info = zipfile.ZipInfo(member, date_time=time.gmtime(binary.stat().st_mtime)[:6])
         info.external_attr = 0o755 << 16
@@ -304,7 +340,7 @@ def _replace_binary(fmu: Path, member: str, binary: Path) -> None:
     tmp.replace(fmu)
 
 
-def _check_archive(path: Path, spec: FmuSpec, slave_module: str) -> None:
+def _check_archive(path: Path, spec: FmuSpec, slave_module: str, fmi_version: int = 2) -> None:
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
         slave = zf.read("resources/slavemodule.txt").decode().strip()
@@ -313,17 +349,22 @@ def _check_archive(path: Path, spec: FmuSpec, slave_module: str) -> None:
         raise BuildError(f"{path}: slavemodule.txt names {slave!r}, expected {slave_module!r}")
     if f'modelIdentifier="{spec.name}"' not in md:
         raise BuildError(f"{path}: modelIdentifier is not {spec.name!r}")
-    if f"binaries/linux64/{spec.name}.so" not in names:
-        raise BuildError(f"{path}: no Linux binary binaries/linux64/{spec.name}.so")
+    if f'fmiVersion="{fmi_version}.0"' not in md:
+        raise BuildError(f"{path}: modelDescription.xml is not FMI {fmi_version}.0")
+    member = f"binaries/{BINARY_FOLDER[fmi_version]}/{spec.name}.so"
+    if member not in names:
+        raise BuildError(f"{path}: no Linux binary {member}")
 
 
-def build_fmus(out_dir, names=None, *, vehicle_file=None, parawing_file=None) -> list[Path]:
-    """Build the named FMUs (default: all) into out_dir; returns their paths."""
+def build_fmus(out_dir, names=None, *, vehicle_file=None, parawing_file=None, fmi_version: int = 2) -> list[Path]:
+    """Build the named FMUs (default: all) of an FMI version (2 or 3) into out_dir; returns
+    their paths."""
     names = list(FMU_SPECS) if names is None else list(names)
     unknown = [n for n in names if n not in FMU_SPECS]
     if unknown:
         raise BuildError(f"unknown FMU(s) {unknown}; available: {', '.join(FMU_SPECS)}")
-    return [build_fmu(n, out_dir, vehicle_file=vehicle_file, parawing_file=parawing_file) for n in names]
+    return [build_fmu(n, out_dir, vehicle_file=vehicle_file, parawing_file=parawing_file,
+                      fmi_version=fmi_version) for n in names]
 
 
 # ----- command line ------------------------------------------------------------------------
@@ -332,7 +373,7 @@ def _cmd_build(args) -> int:
     t0 = time.perf_counter()
     try:
         paths = build_fmus(args.out, args.fmu or None, vehicle_file=args.vehicle,
-                           parawing_file=getattr(args, "parawing", None))
+                           parawing_file=getattr(args, "parawing", None), fmi_version=args.fmi_version)
     except BuildError as exc:
         print(f"parafoil-cosim build: error: {exc}", file=sys.stderr)
         return 2
@@ -357,4 +398,7 @@ def add_build_subcommand(subparsers) -> None:
     p.add_argument("--parawing", default=None, metavar="FILE",
                    help="parawing vehicle file (TOML) built into the parawing plant FMU; default: the 40.2 m "
                         "keel parawing")
+    p.add_argument("--fmi-version", type=int, choices=FMI_VERSIONS, default=2, metavar="{2,3}",
+                   help="FMI version of the FMUs: 2 (FMI 2.0, default) or 3 (FMI 3.0 co-simulation: the "
+                        "same models; Float64 with units, Int32, Boolean flags, Enumerations)")
     p.set_defaults(func=_cmd_build)

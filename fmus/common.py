@@ -75,8 +75,21 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+# The FMI version this copy serves: the build writes 3 into the copy it bundles into an FMI 3.0
+# FMU (whose binary speaks FMI 3.0 to the host and this module's slave protocol to the slave)
+FMI_VERSION = 2
+
 REAL, INTEGER, BOOLEAN, STRING = "Real", "Integer", "Boolean", "String"
 _TYPES = {REAL: Real, INTEGER: Integer, BOOLEAN: Boolean, STRING: String}
+# FMI 3.0 only: a String parameter with a fixed set of choices, an item number to the host
+ENUMERATION = "Enumeration"
+# the type names the host sees (messages, modelDescription.xml)
+_KIND_NAMES = {2: {REAL: "Real", INTEGER: "Integer", BOOLEAN: "Boolean", STRING: "String"},
+               3: {REAL: "Float64", INTEGER: "Int32", BOOLEAN: "Boolean", STRING: "String",
+                   ENUMERATION: "Enumeration"}}[FMI_VERSION]
+# FMI 3.0 types that say more than the value's own type: a 0/1 flag or a count computed as a
+# Real is a Boolean or an Int32 to the host; a String with choices an Enumeration
+_FMI3_TYPES = {REAL: (BOOLEAN, INTEGER), STRING: (ENUMERATION, STRING)}
 _CAUSALITIES = ("parameter", "input", "output", "local")
 _VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 INT32_MIN, INT32_MAX = -2 ** 31, 2 ** 31 - 1
@@ -120,6 +133,11 @@ LIFECYCLE = {
 }
 CALLING_SEQUENCE = ("fmi2Instantiate, fmi2SetupExperiment, fmi2EnterInitializationMode, "
                     "fmi2ExitInitializationMode, fmi2DoStep..., fmi2Terminate; fmi2Reset starts again")
+if FMI_VERSION == 3:
+    # the binary's fmi3EnterInitializationMode calls setup_experiment, then
+    # enter_initialization_mode, and names the FMI 3.0 functions in every message
+    CALLING_SEQUENCE = ("fmi3InstantiateCoSimulation, fmi3EnterInitializationMode, fmi3ExitInitializationMode, "
+                        "fmi3DoStep..., fmi3Terminate; fmi3Reset starts again")
 # doStep(t, h) must start at the FMU's time to this relative tolerance (of the time, or of h
 # near t = 0): hosts that add up their steps drift by a few ulps per step, never by this much
 TIME_TOLERANCE = 1e-9
@@ -178,6 +196,21 @@ class Var:
     depends_on: Optional[tuple[str, ...]] = None
     init_depends_on: Optional[tuple[str, ...]] = None
     lazy: bool = False
+    choices: Optional[tuple[str, ...]] = None    # a String's allowed values
+    fmi3_type: Optional[str] = None              # see `kind`
+
+    @property
+    def kind(self) -> str:
+        """The type the host sees: the value's own type in FMI 2.0; in FMI 3.0 ``fmi3_type``
+        when given (Boolean or Integer = Int32 for a Real output, Enumeration or String for a
+        String), else an Enumeration for a String parameter with choices (all non-empty)."""
+        if FMI_VERSION != 3:
+            return self.type
+        if self.fmi3_type is not None:
+            return self.fmi3_type
+        if self.type == STRING and self.causality == "parameter" and self.choices and all(self.choices):
+            return ENUMERATION
+        return self.type
 
     @property
     def initial(self) -> Optional[str]:
@@ -230,6 +263,13 @@ class Var:
             raise ValueError(f"{where}: only Real outputs can be lazy")
         if self.causality != "output" and (self.depends_on is not None or self.init_depends_on is not None):
             raise ValueError(f"{where}: dependencies are declared on outputs only")
+        if self.fmi3_type is not None and self.fmi3_type not in _FMI3_TYPES.get(self.type, ()):
+            raise ValueError(f"{where}: fmi3_type {self.fmi3_type!r} is not one FMI 3.0 carries a "
+                             f"{self.type} as (expected one of {_FMI3_TYPES.get(self.type, ())})")
+        if self.type == REAL and self.fmi3_type is not None and self.causality != "output":
+            raise ValueError(f"{where}: only a Real output can be an FMI 3.0 {self.fmi3_type}")
+        if self.fmi3_type == ENUMERATION and not (self.choices and all(self.choices)):
+            raise ValueError(f"{where}: an Enumeration needs choices, none of them empty")
 
     def in_range(self, value) -> bool:
         if self.type not in (REAL, INTEGER):
@@ -352,16 +392,22 @@ class AdapterBase(Fmi2Slave):
         layout = json.dumps([cls.MODEL_IDENTIFIER, cls.INTERNAL_VERSION,
                              [(v.name, v.type, v.causality, v.variability) for v in cls.VARIABLES]])
         cls._LAYOUT = hashlib.sha256(layout.encode()).hexdigest()[:16]
-        cls._REAL_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == REAL)
+        # what the host sees (the kind): in FMI 2.0 each variable's own type
+        cls._KIND = kinds = tuple(v.kind for v in cls.VARIABLES)
+        cls._REAL_VRS = frozenset(i for i, k in enumerate(kinds) if k == REAL)
         cls._LAZY_VRS = frozenset(i for i, v in enumerate(cls.VARIABLES) if v.lazy)
         # tools that read and write one variable per call (OMSimulator does, for every
         # connection and every recorded signal) take these: Real vr -> name, lazy or not
-        cls._REAL_NAME = {i: v.name for i, v in enumerate(cls.VARIABLES) if v.type == REAL and not v.lazy}
+        cls._REAL_NAME = {i: v.name for i, v in enumerate(cls.VARIABLES) if kinds[i] == REAL and not v.lazy}
         cls._LAZY_NAME = {i: v.name for i, v in enumerate(cls.VARIABLES) if v.lazy}
         cls._STEP_SETTABLE = {
-            kind: frozenset(i for i, v in enumerate(cls.VARIABLES) if v.type == kind and (
+            kind: frozenset(i for i, v in enumerate(cls.VARIABLES) if kinds[i] == kind and (
                 v.causality == "input" or (v.causality == "parameter" and v.variability == "tunable")))
             for kind in _TYPES}
+        # FMI 3.0: vr -> (the value to the host, the value from the host) where the kind is
+        # not the value's own type; the value reference after the variables is the time
+        cls._CONVERT = {i: _conversions(v) for i, v in enumerate(cls.VARIABLES) if kinds[i] != v.type}
+        cls._TIME_VR = len(cls.VARIABLES) if FMI_VERSION == 3 else None
         cls._STEP_SETTABLE_REAL = cls._STEP_SETTABLE[REAL]
         cls._SETTABLE_REAL_NAME = {i: cls._NAMES[i] for i in cls._STEP_SETTABLE_REAL}
         # batched calls name the same value references every step: what each tuple of them
@@ -666,13 +712,23 @@ class AdapterBase(Fmi2Slave):
             self._refresh_lazy()
         out = []
         status = self._status       # a get carries no status: its refusals show in the next doStep
-        store, names = self._store, self._NAMES
+        store, names, kinds, convert = self._store, self._NAMES, self._KIND, self._CONVERT
+        name = _KIND_NAMES[kind]
         for vr in vrs:
             v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
-            if v is None or v.type != kind:
-                what = "no variable" if v is None else f"variable {v.name} of type {v.type}"
-                self._reject(f"get{kind}: value reference {vr!r} is {what}, not a {kind}", latch=True)
+            if v is None and vr == self._TIME_VR and kind == REAL:
+                out.append(self.time)              # FMI 3.0's independent variable
+            elif v is None or kinds[vr] != kind:
+                what = "no variable" if v is None else f"variable {v.name} of type {_KIND_NAMES[kinds[vr]]}"
+                self._reject(f"get{name}: value reference {vr!r} is {what}, not a {name}", latch=True)
                 out.append(_placeholder(kind))
+            elif vr in convert:
+                try:
+                    out.append(convert[vr][0](store[names[vr]]))
+                except (TypeError, ValueError, OverflowError, KeyError) as exc:
+                    self._reject(f"get{name}: {v.name} = {store[names[vr]]!r} has no {name} value ({exc})",
+                                 latch=True)
+                    out.append(_placeholder(kind))
             else:
                 out.append(store[names[vr]])
         self._status = status
@@ -726,14 +782,35 @@ class AdapterBase(Fmi2Slave):
         return self._take_status()
 
     def _set_checked(self, vrs, values, kind):
+        kinds, name = self._KIND, _KIND_NAMES[kind]
         for vr, value in zip(vrs, values):
             v = self._SPEC[vr] if isinstance(vr, int) and 0 <= vr < len(self._SPEC) else None
-            if v is None or v.type != kind:
-                what = "no variable" if v is None else f"variable {v.name} of type {v.type}"
-                self._reject(f"set{kind}: value reference {vr!r} is {what}, not a {kind}; value ignored",
+            if v is None or kinds[vr] != kind:
+                what = "no variable" if v is None else f"variable {v.name} of type {_KIND_NAMES[kinds[vr]]}"
+                self._reject(f"set{name}: value reference {vr!r} is {what}, not a {name}; value ignored",
                              status=Fmi2Status.error)
                 continue
+            if vr in self._CONVERT:
+                try:
+                    value = self._CONVERT[vr][1](value)
+                except (TypeError, ValueError, OverflowError, KeyError) as exc:
+                    self._reject(f"set{name}: {v.name} = {value!r} is not valid ({exc}); value ignored")
+                    continue
             self._set_one(vr, value)
+
+    # FMI 3.0: the names of the slave protocol of pythonfmu3 (Fmi3Slave), which the binary calls,
+    # and the Int64 calls, which carry the Enumerations
+    get_float64 = get_real
+    set_float64 = set_real
+    get_int32 = get_integer
+    set_int32 = set_integer
+
+    def get_int64(self, vrs):
+        return self._get_checked(vrs, ENUMERATION)
+
+    def set_int64(self, vrs, values):
+        self._set_checked(vrs, values, ENUMERATION)
+        return self._take_status()
 
     def _set_one(self, i: int, value) -> None:
         v = self._SPEC[i]
@@ -893,6 +970,10 @@ class AdapterBase(Fmi2Slave):
     # ------------------------------------------------------------------ XML ----
 
     def to_xml(self, model_options: Optional[dict] = None) -> Element:
+        root = self._fmi2_xml(model_options)
+        return self._fmi3_xml(root) if FMI_VERSION == 3 else root
+
+    def _fmi2_xml(self, model_options: Optional[dict] = None) -> Element:
         root = super().to_xml(model_options or {})
         cls = type(self)
         root.set("guid", "{" + str(self.guid) + "}")
@@ -903,18 +984,7 @@ class AdapterBase(Fmi2Slave):
 
         units = sorted({v.unit for v in cls._SPEC if v.unit is not None})
         if units:
-            ud = Element("UnitDefinitions")
-            for name in units:
-                base, displays = UNIT_DEFINITIONS[name]
-                u = SubElement(ud, "Unit", {"name": name})
-                if base:
-                    SubElement(u, "BaseUnit", {k: str(e) for k, e in base.items()})
-                for dname, factor, offset in displays:
-                    attrs = {"name": dname, "factor": _fmt(factor)}
-                    if offset:
-                        attrs["offset"] = _fmt(offset)
-                    SubElement(u, "DisplayUnit", attrs)
-            root.insert(list(root).index(cs) + 1, ud)
+            root.insert(list(root).index(cs) + 1, _unit_definitions(units))
 
         variables = root.find("ModelVariables")
         for sv, v in zip(list(variables), cls._SPEC):
@@ -948,6 +1018,104 @@ class AdapterBase(Fmi2Slave):
         root.remove(old)
         return root
 
+    # FMI 3.0's modelDescription: the same model, units, log categories and default experiment
+    # as FMI 2.0's, the variables with their FMI 3.0 kinds (`Var.kind`), the Enumerations'
+    # items as TypeDefinitions, the independent variable time, dependencies by value reference
+    _FMI3_CAPABILITIES = {
+        "needsExecutionTool": "needsExecutionTool",
+        "canBeInstantiatedOnlyOncePerProcess": "canBeInstantiatedOnlyOncePerProcess",
+        "canGetAndSetFMUstate": "canGetAndSetFMUState",
+        "canSerializeFMUstate": "canSerializeFMUState",
+        "canHandleVariableCommunicationStepSize": "canHandleVariableCommunicationStepSize",
+    }
+
+    def _fmi3_xml(self, fmi2: Element) -> Element:
+        cls = type(self)
+        attrs = {k: v for k, v in fmi2.attrib.items()
+                 if k not in ("fmiVersion", "guid", "numberOfEventIndicators", "variableNamingConvention")}
+        root = Element("fmiModelDescription", {"fmiVersion": "3.0", **attrs,
+                                               "instantiationToken": fmi2.get("guid"),
+                                               "variableNamingConvention": "flat"})
+        cs2 = fmi2.find("CoSimulation")
+        cs = SubElement(root, "CoSimulation", {"modelIdentifier": cs2.get("modelIdentifier")})
+        for key2, key3 in self._FMI3_CAPABILITIES.items():
+            if cs2.get(key2) is not None:
+                cs.set(key3, cs2.get(key2))
+        cs.set("maxOutputDerivativeOrder", "0")
+        cs.set("hasEventMode", "false")
+        cs.set("providesIntermediateUpdate", "false")
+        # the independent variable time has the unit s
+        root.append(_unit_definitions(sorted({v.unit for v in cls._SPEC if v.unit is not None} | {"s"})))
+        enums = [(i, v) for i, v in enumerate(cls._SPEC) if cls._KIND[i] == ENUMERATION]
+        if enums:
+            td = SubElement(root, "TypeDefinitions")
+            for _i, v in enums:
+                et = SubElement(td, "EnumerationType", {"name": self._enum_type(v)})
+                for n, choice in enumerate(v.choices, start=1):
+                    SubElement(et, "Item", {"name": choice, "value": str(n)})
+        categories = SubElement(root, "LogCategories")
+        for status in ("Warning", "Discard", "Error", "Fatal"):
+            SubElement(categories, "Category", {"name": f"logStatus{status}",
+                                                "description": f"Log messages with fmi3{status} status."})
+        SubElement(categories, "Category", {"name": "logAll", "description": "Log all messages."})
+        node = fmi2.find("DefaultExperiment")
+        if node is not None:
+            root.append(node)
+        variables = SubElement(root, "ModelVariables")
+        SubElement(variables, "Float64", {"name": "time", "valueReference": str(cls._TIME_VR),
+                                          "causality": "independent", "variability": "continuous",
+                                          "unit": "s", "description": "simulation time"})
+        for i, v in enumerate(cls._SPEC):
+            kind = cls._KIND[i]
+            variability = v.variability
+            if kind != REAL and variability == "continuous":
+                variability = "discrete"              # only a Float64 changes continuously
+            a = {"name": v.name, "valueReference": str(i), "description": v.description,
+                 "causality": v.causality, "variability": variability}
+            if v.initial is not None and v.causality != "parameter":
+                a["initial"] = v.initial
+            if kind == ENUMERATION:
+                a["declaredType"] = self._enum_type(v)
+            if v.unit is not None and kind == REAL:
+                a["unit"] = v.unit
+                if v.display_unit is not None:
+                    a["displayUnit"] = v.display_unit
+            if kind in (REAL, INTEGER):
+                for key in ("min", "max", "nominal"):
+                    value = getattr(v, key)
+                    if value is not None and (kind == REAL or key != "nominal"):
+                        a[key] = _fmt(value) if kind == REAL else str(int(value))
+            start = None
+            if v.needs_start:
+                value = cls._CONVERT[i][0](v.start) if i in cls._CONVERT else v.start
+                start = _xml_value(BOOLEAN if kind == BOOLEAN else (REAL if kind == REAL else STRING), value)
+            if kind == STRING:
+                node = SubElement(variables, "String", a)
+                if start is not None:
+                    SubElement(node, "Start", {"value": start})
+            else:
+                if start is not None:
+                    a["start"] = start
+                SubElement(variables, {REAL: "Float64", INTEGER: "Int32", BOOLEAN: "Boolean",
+                                       ENUMERATION: "Enumeration"}[kind], a)
+        structure = SubElement(root, "ModelStructure")
+        outputs = [(i, v) for i, v in enumerate(cls._SPEC) if v.causality == "output"]
+        for i, v in outputs:
+            SubElement(structure, "Output", self._unknown3(i, v.depends_on))
+        for i, v in outputs:
+            if v.initial in ("approx", "calculated"):
+                SubElement(structure, "InitialUnknown", self._unknown3(i, v.init_depends_on))
+        return root
+
+    def _enum_type(self, v: Var) -> str:
+        return f"{type(self).MODEL_IDENTIFIER}.{v.name}"
+
+    def _unknown3(self, i: int, deps) -> dict:
+        attrs = {"valueReference": str(i)}
+        if deps is not None:
+            attrs["dependencies"] = " ".join(str(j) for j in sorted(self._VR[d] for d in deps))
+        return attrs
+
     def _unknown_attrs(self, i: int, deps) -> dict:
         attrs = {"index": str(i + 1)}
         if deps is not None:
@@ -959,7 +1127,7 @@ class AdapterBase(Fmi2Slave):
 # ComponentAdapter: an FMU slave over a `models.components.Component`
 # ====================================================================================
 
-_FMI_KEYS = frozenset({"depends_on", "init_depends_on", "lazy", "exact", "variability", "nominal"})
+_FMI_KEYS = frozenset({"depends_on", "init_depends_on", "lazy", "exact", "variability", "nominal", "fmi3_type"})
 
 
 def component_variables(component_cls, fmi: Optional[dict] = None) -> tuple[Var, ...]:
@@ -974,7 +1142,8 @@ def component_variables(component_cls, fmi: Optional[dict] = None) -> tuple[Var,
     * ``lazy``: the output is computed by the component's ``derived()`` only when read;
     * ``exact``: the output's initial value is the component's start value (initial="exact");
       by default outputs are initial="calculated" (computed by the component's initialize);
-    * ``variability``, ``nominal``: override or add these attributes.
+    * ``variability``, ``nominal``: override or add these attributes;
+    * ``fmi3_type``: the type FMI 3.0 shows (see `Var.kind`).
     """
     fmi = fmi or {}
     comp_vars = tuple(component_cls.VARIABLES)
@@ -1006,7 +1175,7 @@ def component_variables(component_cls, fmi: Optional[dict] = None) -> tuple[Var,
             nominal=meta.get("nominal"),
             depends_on=meta.get("depends_on", (None if lazy else ()) if is_out else None),
             init_depends_on=meta.get("init_depends_on"),
-            lazy=lazy))
+            lazy=lazy, choices=getattr(cv, "choices", None), fmi3_type=meta.get("fmi3_type")))
     return tuple(out)
 
 
@@ -1210,6 +1379,22 @@ class ComponentAdapter(AdapterBase):
         self.comp, self._comp_key = fresh, key
 
 
+def _unit_definitions(units) -> Element:
+    """<UnitDefinitions> of the named units (UNIT_DEFINITIONS): base units and display units."""
+    ud = Element("UnitDefinitions")
+    for name in units:
+        base, displays = UNIT_DEFINITIONS[name]
+        u = SubElement(ud, "Unit", {"name": name})
+        if base:
+            SubElement(u, "BaseUnit", {k: str(e) for k, e in base.items()})
+        for dname, factor, offset in displays:
+            attrs = {"name": dname, "factor": _fmt(factor)}
+            if offset:
+                attrs["offset"] = _fmt(offset)
+            SubElement(u, "DisplayUnit", attrs)
+    return ud
+
+
 def _initial_value(v: Var):
     if v.start is not None:
         return v.start
@@ -1217,7 +1402,35 @@ def _initial_value(v: Var):
 
 
 def _placeholder(kind: str):
-    return {REAL: math.nan, INTEGER: 0, BOOLEAN: False, STRING: ""}[kind]
+    return {REAL: math.nan, INTEGER: 0, BOOLEAN: False, STRING: "", ENUMERATION: 0}[kind]
+
+
+def _conversions(v: Var):
+    """(value -> what the host gets, what the host sets -> value) of a variable whose FMI 3.0
+    kind is not its own type: a Real flag as a Boolean, a Real count as an Int32 (outputs), a
+    String's choices as an Enumeration whose items are numbered from 1 in the order of the
+    choices (matched as the component matches them: case-insensitive, stripped)."""
+    kind = v.kind
+    if kind == BOOLEAN:
+        return (lambda x: bool(x)), None
+    if kind == INTEGER:
+        return (lambda x: int(x)), None
+    choices = tuple(v.choices)
+    index = {c.strip().lower(): i + 1 for i, c in enumerate(choices)}
+
+    def item(text):
+        try:
+            return index[str(text).strip().lower()]
+        except KeyError:
+            raise ValueError(f"not one of {', '.join(choices)}") from None
+
+    def choice(number):
+        if isinstance(number, bool) or not isinstance(number, int) or not 1 <= number <= len(choices):
+            raise ValueError(f"expected an item 1..{len(choices)} of "
+                             + ", ".join(f"{i + 1} = {c}" for i, c in enumerate(choices)))
+        return choices[number - 1]
+
+    return item, choice
 
 
 def _coerce(kind: str, value):

@@ -1,4 +1,5 @@
-"""Compile the FMUs' own FMI binary (fmus/native/fmi2_python.c) with the C compiler.
+"""Compile the FMUs' own FMI binaries (fmus/native/fmi2_python.c, and fmi3_python.c for FMI 3.0)
+with the C compiler.
 
 `setup.py` calls `compile_binary` at install time (like the Cython model core); the FMU build
 (`fmus/build.py`) copies the result into every FMU as ``binaries/linux64/<model>.so``. Where
@@ -25,6 +26,9 @@ from typing import Optional
 HERE = Path(__file__).resolve().parent
 SOURCE = HERE / "native" / "fmi2_python.c"
 BINARY_NAME = "fmi2_python.so"
+# the FMI 3.0 binary: its entry points over the FMI 2.0 binary's core, which it includes
+SOURCE3 = HERE / "native" / "fmi3_python.c"
+BINARY3_NAME = "fmi3_python.so"
 STAMP_SUFFIX = ".compiled-from"
 CFLAGS = ["-std=gnu11", "-O2", "-g0", "-fPIC", "-fvisibility=hidden", "-Wall", "-Wextra",
           "-Wno-format-truncation"]
@@ -41,7 +45,14 @@ def platform_folder() -> Optional[str]:
 
 
 def source_digest(source: Path = SOURCE) -> str:
+    if source == SOURCE3:               # it includes the FMI 2.0 binary's source
+        return hashlib.sha256(SOURCE3.read_bytes() + b"\0" + SOURCE.read_bytes()).hexdigest()
     return hashlib.sha256(source.read_bytes()).hexdigest()
+
+
+def binary_for(fmi_version: int) -> tuple[Path, str]:
+    """(source, binary file name) of the binary of an FMI version (2 or 3)."""
+    return (SOURCE3, BINARY3_NAME) if fmi_version == 3 else (SOURCE, BINARY_NAME)
 
 
 def compiler_command() -> Optional[list[str]]:
@@ -57,8 +68,14 @@ def compiler_command() -> Optional[list[str]]:
     return None
 
 
-def compile_binary(out_dir, source: Path = SOURCE) -> tuple[Optional[Path], str]:
-    """Compile `source` into out_dir/fmi2_python.so (with a stamp of the source's SHA-256).
+def compile_binaries(out_dir) -> list[tuple[Optional[Path], str]]:
+    """Both binaries (FMI 2.0 and 3.0) into out_dir: [(path or None, message), ...]."""
+    return [compile_binary(out_dir), compile_binary(out_dir, SOURCE3, BINARY3_NAME)]
+
+
+def compile_binary(out_dir, source: Path = SOURCE, name: str = BINARY_NAME) -> tuple[Optional[Path], str]:
+    """Compile `source` into out_dir/`name` (default fmi2_python.so; with a stamp of the
+    source's SHA-256).
 
     Returns (path, message) on success, (None, reason) when it cannot be built here: no
     port for this platform, no compiler, or the compiler failed (its first error lines).
@@ -69,7 +86,7 @@ def compile_binary(out_dir, source: Path = SOURCE) -> tuple[Optional[Path], str]
     if cc is None:
         return None, "no C compiler found (set CC, or install gcc)"
     out_dir = Path(out_dir)
-    dest = out_dir / BINARY_NAME
+    dest = out_dir / name
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         return _compile(cc, source, out_dir, dest)
@@ -79,7 +96,7 @@ def compile_binary(out_dir, source: Path = SOURCE) -> tuple[Optional[Path], str]
 
 def _compile(cc, source, out_dir, dest):
     with tempfile.TemporaryDirectory(prefix="pfc_cc_") as tmp:
-        tmp_out = Path(tmp) / BINARY_NAME
+        tmp_out = Path(tmp) / dest.name
         cmd = [*cc, *CFLAGS, "-o", str(tmp_out), str(source), *LDFLAGS, *LIBS]
         try:
             r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -90,25 +107,27 @@ def _compile(cc, source, out_dir, dest):
             return None, f"the C compiler {cc[0]} failed (exit {r.returncode}):\n{first}"
         shutil.copyfile(tmp_out, dest)
         dest.chmod(0o755)
-    (out_dir / (BINARY_NAME + STAMP_SUFFIX)).write_text(source_digest(source) + "\n", encoding="ascii")
+    (out_dir / (dest.name + STAMP_SUFFIX)).write_text(source_digest(source) + "\n", encoding="ascii")
     return dest, f"compiled {source.name} with {cc[0]} into {dest}"
 
 
-def installed_binary(folder: Path = HERE / "native") -> tuple[Optional[Path], str]:
-    """The compiled binary beside this module, if it was compiled from the current source.
+def installed_binary(folder: Path = HERE / "native", fmi_version: int = 2) -> tuple[Optional[Path], str]:
+    """The compiled binary (of `fmi_version`) beside this module, if it was compiled from the
+    current source.
 
     Returns (path, note). A binary older than its source (a development checkout edited after
     install) is recompiled in place when a compiler is available.
     """
-    path = folder / BINARY_NAME
-    stamp = folder / (BINARY_NAME + STAMP_SUFFIX)
-    if not SOURCE.is_file():
+    source, name = binary_for(fmi_version)
+    path = folder / name
+    stamp = folder / (name + STAMP_SUFFIX)
+    if not source.is_file():
         return (path, "no source to compare with") if path.is_file() else (None, "not installed")
-    current = source_digest()
+    current = source_digest(source)
     if path.is_file() and stamp.is_file() and stamp.read_text(encoding="ascii").strip() == current:
         return path, "installed"
     if path.is_file() or os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") not in ("1", "true", "yes"):
-        built, msg = compile_binary(folder)
+        built, msg = compile_binary(folder, source, name)
         if built is not None:
             return built, "recompiled (the installed binary was older than its source)" \
                 if path.is_file() else "compiled"
@@ -119,9 +138,11 @@ def installed_binary(folder: Path = HERE / "native") -> tuple[Optional[Path], st
 
 
 def main(argv=None) -> int:
-    built, msg = compile_binary(HERE / "native")
-    print(msg, file=sys.stdout if built else sys.stderr)
-    return 0 if built else 1
+    ok = True
+    for built, msg in compile_binaries(HERE / "native"):
+        print(msg, file=sys.stdout if built else sys.stderr)
+        ok = ok and built is not None
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

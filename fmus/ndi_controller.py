@@ -44,6 +44,9 @@ FMI = {
 for _name in ("r_cmd_used", "psi_cmd_used", "r_p_dot_desired", "d_hat", "saturated", "singular",
               "guidance_phase"):
     FMI[_name] = {"exact": True}
+# what FMI 3.0 can say of them: the two flags are Booleans, the phase number an Int32
+FMI["saturated"]["fmi3_type"] = FMI["singular"]["fmi3_type"] = "Boolean"
+FMI["guidance_phase"]["fmi3_type"] = "Integer"
 
 
 class NDIController(_common.ComponentAdapter):

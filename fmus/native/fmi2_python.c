@@ -54,6 +54,20 @@
 #include <wchar.h>
 
 #define EXPORT __attribute__((visibility("default")))
+/* fmi3_python.c includes this file for its core and calls the FMI 2.0 functions inside: it
+ * defines these first (static functions, the FMI 3.0 slave protocol's method names) */
+#ifndef FMI2_API
+#define FMI2_API EXPORT
+#endif
+#ifndef BINARY_ID
+#define BINARY_ID "parafoil-cosim fmi2_python"
+#endif
+#ifndef PY_GET_REAL
+#define PY_GET_REAL "get_real"
+#define PY_SET_REAL "set_real"
+#define PY_GET_INTEGER "get_integer"
+#define PY_SET_INTEGER "set_integer"
+#endif
 
 /* ------------------------------------------------------------------ FMI 2.0 types ---- */
 
@@ -866,8 +880,8 @@ static PyObject *s_get_real, *s_get_integer, *s_get_boolean, *s_get_string, *s_s
 
 static int intern_names(void) {
     struct { PyObject **slot; const char *name; } names[] = {
-        {&s_get_real, "get_real"}, {&s_get_integer, "get_integer"}, {&s_get_boolean, "get_boolean"},
-        {&s_get_string, "get_string"}, {&s_set_real, "set_real"}, {&s_set_integer, "set_integer"},
+        {&s_get_real, PY_GET_REAL}, {&s_get_integer, PY_GET_INTEGER}, {&s_get_boolean, "get_boolean"},
+        {&s_get_string, "get_string"}, {&s_set_real, PY_SET_REAL}, {&s_set_integer, PY_SET_INTEGER},
         {&s_set_boolean, "set_boolean"}, {&s_set_string, "set_string"}, {&s_do_step, "do_step"},
         {&s_setup_experiment, "setup_experiment"},
         {&s_enter_initialization_mode, "enter_initialization_mode"},
@@ -1218,7 +1232,7 @@ static int new_instance(Component *c) {
             {"resources", py.PyUnicode_FromString(c->resources)},
             {"visible", py.PyBool_FromLong(c->visible)},
             {"fmu_guid", py.PyUnicode_FromString(c->guid ? c->guid : "")},
-            {"fmi_binary", py.PyUnicode_FromString("parafoil-cosim fmi2_python")},
+            {"fmi_binary", py.PyUnicode_FromString(BINARY_ID)},
         };
         ok = 1;
         for (size_t i = 0; i < sizeof kw / sizeof kw[0]; i++) {
@@ -1304,10 +1318,10 @@ static void release_python(Component *c) {
         return fmi2Error;                                                        \
     }
 
-EXPORT const char *fmi2GetTypesPlatform(void) { return "default"; }
-EXPORT const char *fmi2GetVersion(void) { return "2.0"; }
+FMI2_API const char *fmi2GetTypesPlatform(void) { return "default"; }
+FMI2_API const char *fmi2GetVersion(void) { return "2.0"; }
 
-EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+FMI2_API fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                                      fmi2String fmuResourceLocation,
                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                                      fmi2Boolean loggingOn) {
@@ -1362,7 +1376,7 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, 
     return c;
 }
 
-EXPORT void fmi2FreeInstance(fmi2Component comp) {
+FMI2_API void fmi2FreeInstance(fmi2Component comp) {
     Component *c = (Component *)comp;
     if (c == NULL || c->magic != COMPONENT_MAGIC) return;
     PyGILState_STATE g = enter();
@@ -1372,7 +1386,7 @@ EXPORT void fmi2FreeInstance(fmi2Component comp) {
     free_component(c);
 }
 
-EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
+FMI2_API fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn, size_t nCategories,
                                       const fmi2String categories[]) {
     Component *c = (Component *)comp;
     if (c == NULL || c->magic != COMPONENT_MAGIC) return fmi2Error;
@@ -1396,7 +1410,7 @@ EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component comp, fmi2Boolean loggingOn,
     return fmi2OK;
 }
 
-EXPORT fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+FMI2_API fmi2Status fmi2SetupExperiment(fmi2Component comp, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                       fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
     COMPONENT(comp, "fmi2SetupExperiment");
     PyGILState_STATE g = enter();
@@ -1425,22 +1439,22 @@ static fmi2Status lifecycle(Component *c, PyObject *name, const char *fn) {
     return s;
 }
 
-EXPORT fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
+FMI2_API fmi2Status fmi2EnterInitializationMode(fmi2Component comp) {
     COMPONENT(comp, "fmi2EnterInitializationMode");
     return lifecycle(c, s_enter_initialization_mode, "fmi2EnterInitializationMode");
 }
 
-EXPORT fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
+FMI2_API fmi2Status fmi2ExitInitializationMode(fmi2Component comp) {
     COMPONENT(comp, "fmi2ExitInitializationMode");
     return lifecycle(c, s_exit_initialization_mode, "fmi2ExitInitializationMode");
 }
 
-EXPORT fmi2Status fmi2Terminate(fmi2Component comp) {
+FMI2_API fmi2Status fmi2Terminate(fmi2Component comp) {
     COMPONENT(comp, "fmi2Terminate");
     return lifecycle(c, s_terminate, "fmi2Terminate");
 }
 
-EXPORT fmi2Status fmi2Reset(fmi2Component comp) {
+FMI2_API fmi2Status fmi2Reset(fmi2Component comp) {
     Component *c = (Component *)comp;
     if (c == NULL || c->magic != COMPONENT_MAGIC) return fmi2Error;
     PyGILState_STATE g = enter();
@@ -1486,7 +1500,7 @@ static PyObject *get_values(Component *c, PyObject *name, const fmi2ValueReferen
     return r;
 }
 
-EXPORT fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+FMI2_API fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     COMPONENT(comp, "fmi2GetReal");
     CHECK_ARRAYS("fmi2GetReal", vr, nvr, value);
     PyGILState_STATE g = enter();
@@ -1510,7 +1524,7 @@ EXPORT fmi2Status fmi2GetReal(fmi2Component comp, const fmi2ValueReference vr[],
     return s;
 }
 
-EXPORT fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                  fmi2Integer value[]) {
     COMPONENT(comp, "fmi2GetInteger");
     CHECK_ARRAYS("fmi2GetInteger", vr, nvr, value);
@@ -1539,7 +1553,7 @@ EXPORT fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr
     return s;
 }
 
-EXPORT fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                  fmi2Boolean value[]) {
     COMPONENT(comp, "fmi2GetBoolean");
     CHECK_ARRAYS("fmi2GetBoolean", vr, nvr, value);
@@ -1564,7 +1578,7 @@ EXPORT fmi2Status fmi2GetBoolean(fmi2Component comp, const fmi2ValueReference vr
     return s;
 }
 
-EXPORT fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2GetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                 fmi2String value[]) {
     COMPONENT(comp, "fmi2GetString");
     CHECK_ARRAYS("fmi2GetString", vr, nvr, value);
@@ -1610,7 +1624,7 @@ static fmi2Status set_values(Component *c, PyObject *name, const fmi2ValueRefere
     return s;
 }
 
-EXPORT fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                               const fmi2Real value[]) {
     COMPONENT(comp, "fmi2SetReal");
     CHECK_ARRAYS("fmi2SetReal", vr, nvr, value);
@@ -1628,7 +1642,7 @@ EXPORT fmi2Status fmi2SetReal(fmi2Component comp, const fmi2ValueReference vr[],
     return s;
 }
 
-EXPORT fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                  const fmi2Integer value[]) {
     COMPONENT(comp, "fmi2SetInteger");
     CHECK_ARRAYS("fmi2SetInteger", vr, nvr, value);
@@ -1646,7 +1660,7 @@ EXPORT fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr
     return s;
 }
 
-EXPORT fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2SetBoolean(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                  const fmi2Boolean value[]) {
     COMPONENT(comp, "fmi2SetBoolean");
     CHECK_ARRAYS("fmi2SetBoolean", vr, nvr, value);
@@ -1684,7 +1698,7 @@ static long utf8_error(const unsigned char *s) {
     return -1;
 }
 
-EXPORT fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                 const fmi2String value[]) {
     COMPONENT(comp, "fmi2SetString");
     CHECK_ARRAYS("fmi2SetString", vr, nvr, value);
@@ -1718,7 +1732,7 @@ EXPORT fmi2Status fmi2SetString(fmi2Component comp, const fmi2ValueReference vr[
 
 /* ---- stepping ---- */
 
-EXPORT fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
+FMI2_API fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                              fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     (void)noSetFMUStatePriorToCurrentPoint;
     COMPONENT(comp, "fmi2DoStep");
@@ -1742,20 +1756,20 @@ EXPORT fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPo
     return s;
 }
 
-EXPORT fmi2Status fmi2CancelStep(fmi2Component comp) {
+FMI2_API fmi2Status fmi2CancelStep(fmi2Component comp) {
     COMPONENT(comp, "fmi2CancelStep");
     logf_(c, fmi2Error, "fmi2CancelStep: doStep is never asynchronous in this FMU, there is nothing to cancel");
     return fmi2Error;
 }
 
-EXPORT fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
+FMI2_API fmi2Status fmi2GetStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Status *value) {
     COMPONENT(comp, "fmi2GetStatus");
     (void)s;
     (void)value;
     return fmi2Discard;              /* only meaningful after fmi2Pending, which this FMU never returns */
 }
 
-EXPORT fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
+FMI2_API fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Real *value) {
     COMPONENT(comp, "fmi2GetRealStatus");
     if (s == fmi2LastSuccessfulTime && value) {
         *value = c->last_successful_time;
@@ -1764,14 +1778,14 @@ EXPORT fmi2Status fmi2GetRealStatus(fmi2Component comp, const fmi2StatusKind s, 
     return fmi2Discard;
 }
 
-EXPORT fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value) {
+FMI2_API fmi2Status fmi2GetIntegerStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Integer *value) {
     COMPONENT(comp, "fmi2GetIntegerStatus");
     (void)s;
     (void)value;
     return fmi2Discard;
 }
 
-EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
+FMI2_API fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind s, fmi2Boolean *value) {
     COMPONENT(comp, "fmi2GetBooleanStatus");
     if (s == fmi2Terminated && value) {
         *value = fmi2False;          /* the slave never asks to end the simulation */
@@ -1780,14 +1794,14 @@ EXPORT fmi2Status fmi2GetBooleanStatus(fmi2Component comp, const fmi2StatusKind 
     return fmi2Discard;
 }
 
-EXPORT fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
+FMI2_API fmi2Status fmi2GetStringStatus(fmi2Component comp, const fmi2StatusKind s, fmi2String *value) {
     COMPONENT(comp, "fmi2GetStringStatus");
     (void)s;
     (void)value;
     return fmi2Discard;
 }
 
-EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                               const fmi2Integer order[], const fmi2Real value[]) {
     COMPONENT(comp, "fmi2SetRealInputDerivatives");
     (void)vr; (void)nvr; (void)order; (void)value;
@@ -1795,7 +1809,7 @@ EXPORT fmi2Status fmi2SetRealInputDerivatives(fmi2Component comp, const fmi2Valu
     return fmi2Error;
 }
 
-EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
+FMI2_API fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr,
                                                const fmi2Integer order[], fmi2Real value[]) {
     COMPONENT(comp, "fmi2GetRealOutputDerivatives");
     (void)vr; (void)nvr; (void)order; (void)value;
@@ -1803,7 +1817,7 @@ EXPORT fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2Val
     return fmi2Error;
 }
 
-EXPORT fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[],
+FMI2_API fmi2Status fmi2GetDirectionalDerivative(fmi2Component comp, const fmi2ValueReference vUnknown_ref[],
                                                size_t nUnknown, const fmi2ValueReference vKnown_ref[],
                                                size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[]) {
     COMPONENT(comp, "fmi2GetDirectionalDerivative");
@@ -1823,7 +1837,7 @@ static State *as_state(Component *c, fmi2FMUstate s, const char *fn) {
     return st;
 }
 
-EXPORT fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
+FMI2_API fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     COMPONENT(comp, "fmi2GetFMUstate");
     if (FMUstate == NULL) {
         logf_(c, fmi2Error, "fmi2GetFMUstate: FMUstate is a NULL pointer");
@@ -1858,7 +1872,7 @@ EXPORT fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     return s;
 }
 
-EXPORT fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
+FMI2_API fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
     COMPONENT(comp, "fmi2SetFMUstate");
     State *st = as_state(c, FMUstate, "fmi2SetFMUstate");
     if (st == NULL) return fmi2Error;
@@ -1871,7 +1885,7 @@ EXPORT fmi2Status fmi2SetFMUstate(fmi2Component comp, fmi2FMUstate FMUstate) {
     return s;
 }
 
-EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
+FMI2_API fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     COMPONENT(comp, "fmi2FreeFMUstate");
     if (FMUstate == NULL || *FMUstate == NULL) return fmi2OK;
     State *st = as_state(c, *FMUstate, "fmi2FreeFMUstate");
@@ -1904,7 +1918,7 @@ static PyObject *state_bytes(Component *c, State *st, const char *fn) {
     return r;
 }
 
-EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
+FMI2_API fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
     COMPONENT(comp, "fmi2SerializedFMUstateSize");
     State *st = as_state(c, FMUstate, "fmi2SerializedFMUstateSize");
     if (st == NULL || size == NULL) return fmi2Error;
@@ -1923,7 +1937,7 @@ EXPORT fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FM
     return s;
 }
 
-EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
+FMI2_API fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2Byte serializedState[],
                                         size_t size) {
     COMPONENT(comp, "fmi2SerializeFMUstate");
     State *st = as_state(c, FMUstate, "fmi2SerializeFMUstate");
@@ -1951,7 +1965,7 @@ EXPORT fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstat
     return s;
 }
 
-EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
+FMI2_API fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                           fmi2FMUstate *FMUstate) {
     COMPONENT(comp, "fmi2DeSerializeFMUstate");
     if (FMUstate == NULL || (serializedState == NULL && size > 0)) {

@@ -156,7 +156,7 @@ def _cmd_run(args) -> int:
     if _is_record(args.scenario):
         given = [opt for opt, v in (("--set", args.set), ("--step", args.step), ("--stop", args.stop),
                                     ("--output-interval", args.output_interval), ("--coupling", args.coupling),
-                                    ("--backend", args.backend)) if v]
+                                    ("--backend", args.backend), ("--fmi-version", args.fmi_version)) if v]
         if given:
             raise RunSpecError(f"{args.scenario} is a recorded run, replayed as recorded: {', '.join(given)} "
                                f"cannot be given with it (write a scenario file to change it)")
@@ -167,7 +167,7 @@ def _cmd_run(args) -> int:
             raise RunSpecError("--allow-changes applies to the replay of a recorded run (a summary.json) only")
         spec = load_scenario(args.scenario).with_overrides(
             args.set, step=args.step, stop=args.stop, output_interval=args.output_interval,
-            coupling=args.coupling, backend=args.backend, fmus=args.fmus)
+            coupling=args.coupling, backend=args.backend, fmus=args.fmus, fmi_version=args.fmi_version)
         run = lambda: run_scenario(spec, Path(args.out), progress=progress)  # noqa: E731
     try:
         summary = run()
@@ -501,6 +501,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "wired in Python, the reference for co-simulation error and FMU overhead")
     r.add_argument("--fmus", default=None, metavar="DIR",
                    help="folder with the FMUs (built there if missing); default: a per-version cache")
+    r.add_argument("--fmi-version", default=None, metavar="{2,3}",
+                   help="FMI version of the FMUs: 2 (default) or 3 (the FMI 3.0 builds, in their own cache; "
+                        "the same results)")
     r.add_argument("--coupling", default=None, metavar="{" + ",".join(COUPLINGS) + "}",
                    help="gauss-seidel: each unit sees the outputs of the units before it in the system's "
                         "order at t; jacobi: every unit sees the outputs of t (the controller's command "

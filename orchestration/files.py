@@ -157,27 +157,29 @@ def package_version() -> str:
 
 # ----- the FMU cache ---------------------------------------------------------------------------------
 
-def default_fmu_dir() -> Path:
+def default_fmu_dir(fmi_version: int = 2) -> Path:
     """The per-version FMU cache (PARAFOIL_COSIM_FMU_DIR overrides it): a changed model means
-    new FMUs."""
+    new FMUs. The FMI 3.0 FMUs have their own folder (fmus3-..., or fmi3/ inside the one
+    PARAFOIL_COSIM_FMU_DIR names): the two builds have the same file names."""
     base = os.environ.get("PARAFOIL_COSIM_FMU_DIR")
     if base:
-        return Path(base)
+        return Path(base) / "fmi3" if fmi_version == 3 else Path(base)
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return cache / "parafoil-cosim" / f"fmus-{source_hash()[:12]}"
+    return cache / "parafoil-cosim" / f"fmus{'3' if fmi_version == 3 else ''}-{source_hash()[:12]}"
 
 
-def fmu_folder(directory=None) -> Path:
-    return Path(directory) if directory is not None else default_fmu_dir()
+def fmu_folder(directory=None, fmi_version: int = 2) -> Path:
+    return Path(directory) if directory is not None else default_fmu_dir(fmi_version)
 
 
-def ensure_fmus(directory=None, models=MODELS) -> dict[str, Path]:
-    """The FMUs in `directory` (default: the per-version cache), built if missing.
+def ensure_fmus(directory=None, models=MODELS, fmi_version: int = 2) -> dict[str, Path]:
+    """The FMUs (of `fmi_version`, 2 or 3) in `directory` (default: that version's cache), built
+    if missing.
 
     A folder that is a file or cannot be written raises ModelInputError naming it."""
     from ..models.errors import ModelInputError
 
-    d = fmu_folder(directory)
+    d = fmu_folder(directory, fmi_version)
     paths = {m: d / f"{m}.fmu" for m in models}
     missing = [m for m, p in paths.items() if not is_file(p)]
     if missing:
@@ -186,5 +188,5 @@ def ensure_fmus(directory=None, models=MODELS) -> dict[str, Path]:
                 raise ModelInputError(f"--fmus {str(d)!r}: {paths[m].name} there is not a file")
         writable_folder(d, "--fmus folder" if directory is not None else "FMU cache folder", ModelInputError)
         from ..fmus.build import build_fmus
-        build_fmus(d, names=missing)
+        build_fmus(d, names=missing, fmi_version=fmi_version)
     return paths

@@ -471,11 +471,15 @@ class CoSimulation:
             _check_file(spec, key, path, what)
             add(f"{what} {key}", path)
         if spec.backend == "fmu":
-            self.fmu_paths = ensure_fmus(spec.fmus, sorted(set(spec.system.components.values())))
+            self.fmu_paths = ensure_fmus(spec.fmus, sorted(set(spec.system.components.values())),
+                                         fmi_version=spec.fmi_version)
             for model, path in sorted(self.fmu_paths.items()):
                 md, digest = _fmu_info(path)
                 if md.coSimulation is None or md.coSimulation.modelIdentifier != model:
                     raise RunSpecError(f"FMU {str(path)!r} is not a co-simulation FMU of model {model!r}")
+                if md.fmiVersion != f"{spec.fmi_version}.0":
+                    raise RunSpecError(f"FMU {str(path)!r} is an FMI {md.fmiVersion} FMU; the run asks for FMI "
+                                       f"{spec.fmi_version}.0 (--fmi-version)")
                 self._md[model] = md
                 self._digests[model] = digest
                 add(f"FMU {model}", path, self._digests[model])
@@ -491,7 +495,8 @@ class CoSimulation:
             model = system.components[inst]
             try:
                 unit = DirectUnit(inst, model) if spec.backend == "direct" else \
-                    FMUUnit(inst, model, self.fmu_paths[model], self._md[model], self._digests[model])
+                    _fmu_unit(spec.fmi_version)(inst, model, self.fmu_paths[model], self._md[model],
+                                                self._digests[model])
                 self.units[inst] = unit
                 unit.instantiate()
             except Exception as exc:  # noqa: BLE001 - reported with the unit's name and log
@@ -716,6 +721,14 @@ class CoSimulation:
                                         provenance=self.provenance)
         model = self.spec.system.components.get(inst, "?")
         return CoSimError(f"{inst} ({model}) {what} at t = {t:.6g} s: {reason}", inst, t, part)
+
+
+def _fmu_unit(fmi_version: int):
+    """The unit class of an FMU of `fmi_version` (2: FMUUnit, 3: fmi3_unit.FMU3Unit)."""
+    if fmi_version == 3:
+        from .fmi3_unit import FMU3Unit
+        return FMU3Unit
+    return FMUUnit
 
 
 def run(spec: RunSpec, *, progress: bool | None = None) -> Result:

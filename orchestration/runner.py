@@ -140,7 +140,7 @@ def _missing_fmus(spec: RunSpec, recorded: dict) -> list[str]:
     """Recorded FMUs the replay would not find (it would build new ones, with other hashes)."""
     if spec.backend != "fmu":
         return []
-    folder = fmu_folder(spec.fmus)
+    folder = fmu_folder(spec.fmus, spec.fmi_version)
     return [f"FMU {model}: none in {folder} (recorded: {_table(info).get('path')})"
             for model, info in sorted(_table(recorded.get("fmus")).items(), key=lambda kv: str(kv[0]))
             if not is_file(folder / f"{model}.fmu")]

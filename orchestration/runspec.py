@@ -609,6 +609,7 @@ class RunSpec:
     stop_below: ("instance.output", level): stop when the output falls below the level.
     output_interval [s]: the result's sampling, a multiple of step (None: every step).
     backend: "fmu" (the FMUs, from the folder `fmus`, None: the per-version cache) or "direct".
+    fmi_version: 2 or 3, the FMI version of the FMUs the fmu backend runs (each has its cache).
     name, description, source: the scenario and its file; variant: the variant this run is.
     variants: ((name, {instance: {variable: value}}), ...): the scenario's runs (`runs()`).
     overrides: what was changed from the scenario file, "key=value" as given, in order.
@@ -627,6 +628,7 @@ class RunSpec:
     output_interval: Any = None
     backend: str = "fmu"
     fmus: Any = None
+    fmi_version: Any = 2
     name: str = ""
     description: str = ""
     source: str = ""
@@ -697,7 +699,7 @@ class RunSpec:
     # ----- new specifications from this one -----
     def with_overrides(self, sets=(), *, values: Mapping | None = None, step=None, stop=None,
                        output_interval=None, coupling=None, backend=None, fmus=None,
-                       origin: str | None = None) -> "RunSpec":
+                       fmi_version=None, origin: str | None = None) -> "RunSpec":
         """A new validated specification with overrides (every problem reported at once).
 
         sets: "INSTANCE.VARIABLE=VALUE" texts (--set; file names relative to the working
@@ -758,6 +760,9 @@ class RunSpec:
         if fmus is not None:
             kwargs["fmus"] = fmus
             origins["fmus"] = origin or "--fmus"
+        if fmi_version is not None:
+            kwargs["fmi_version"] = fmi_version
+            origins["fmi_version"] = origin or "--fmi-version"
         try:
             new = replace(self, system=system, parameters=params, schedules=scheds,
                           variants=tuple(variants), origins=origins, overrides=tuple(overrides), **kwargs)
@@ -782,6 +787,8 @@ class RunSpec:
             "schedule": {k: [list(p) for p in pts] for k, pts in self.schedules.items()},
             "initial_links": [list(p) for p in self.initial_links],
             "variants": [{"name": n, "parameters": flat(p)} for n, p in self.variants],
+            # FMI 2.0 runs keep the record they had before FMI 3.0 existed
+            **({"fmi_version": self.fmi_version} if self.fmi_version != 2 else {}),
         }
 
 
@@ -850,6 +857,12 @@ class _SpecCheck:
             self.out["overrides"] = tuple(s.overrides)
         if s.backend not in BACKENDS:
             self.bad("backend", s.backend, f"allowed: {', '.join(BACKENDS)}")
+        version = {2: 2, 3: 3, "2": 2, "3": 3, "2.0": 2, "3.0": 3}.get(
+            s.fmi_version if not isinstance(s.fmi_version, (bool, float)) else None)
+        if version is None:
+            self.bad("fmi_version", s.fmi_version, "expected 2 (FMI 2.0) or 3 (FMI 3.0)")
+        else:
+            self.out["fmi_version"] = version
         if s.fmus is not None:
             if isinstance(s.fmus, (str, Path)) and str(s.fmus).strip() and "\x00" not in str(s.fmus):
                 self.out["fmus"] = os.path.abspath(str(s.fmus))
@@ -1035,7 +1048,7 @@ class _SpecCheck:
 
 DOCUMENT_KEYS = ("name", "description", "system", "start_time", "stop_time", "step", "stop_below",
                  "output_interval", "backend", "fmus", "parameters", "schedule", "initial_links", "variants",
-                 "variant", "overrides", "source")
+                 "variant", "overrides", "source", "fmi_version")
 
 
 def spec_from_document(doc, *, source: str = "", base_dir: Path | None = None, what: str = "scenario") -> RunSpec:
@@ -1055,7 +1068,8 @@ def spec_from_document(doc, *, source: str = "", base_dir: Path | None = None, w
             problems.append(Problem(where, key, doc[key], f"unknown key; allowed: {', '.join(DOCUMENT_KEYS)}"))
     origins: dict[str, str] = {}
     kwargs: dict = {"name": name, "source": doc.get("source", source)}
-    for key in ("description", "start_time", "stop_time", "step", "output_interval", "backend", "variant"):
+    for key in ("description", "start_time", "stop_time", "step", "output_interval", "backend", "variant",
+                "fmi_version"):
         if key in doc and doc[key] is not None:
             kwargs[key] = doc[key]
     for key in ("overrides",):

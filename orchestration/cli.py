@@ -540,6 +540,7 @@ def build_parser() -> argparse.ArgumentParser:
     from ..fmus.build import add_build_subcommand
     from ..fmus.host_env import add_fmu_env_subcommand
     from .bifurcation import add_bifurcation_subcommand
+    from .cross_check import add_cross_check_subcommand
     from .linear import add_linear_subcommand
     from .verify import add_verify_subcommand
     add_build_subcommand(sub)
@@ -548,6 +549,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_bifurcation_subcommand(sub)
     _add_campaign_subcommand(sub)
     add_verify_subcommand(sub)
+    add_cross_check_subcommand(sub)
     return p
 
 

@@ -19,9 +19,13 @@ from pathlib import Path
 HOST_C = Path(__file__).resolve().parent / "fmu_c_host" / "host.c"
 
 
-def compile_host(out_dir) -> Path:
-    exe = Path(out_dir) / "host"
-    subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(HOST_C),
+HOST3_C = HOST_C.with_name("host3.c")
+
+
+def compile_host(out_dir, source: Path = HOST_C) -> Path:
+    """The C host (host.c: FMI 2.0 closed loops; HOST3_C: the FMI 3.0 script host)."""
+    exe = Path(out_dir) / source.stem
+    subprocess.run(["gcc", "-O2", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(source),
                     "-ldl", "-lpthread"], check=True, capture_output=True, text=True)
     return exe
 

@@ -24,6 +24,12 @@ and an FMU never picks up the host's `parafoil_cosim`. pythonfmu then zips it al
 (fmus/native/fmi2_python.c, compiled at install: it starts a Python itself in hosts that
 have none and keeps one thread state per host thread), or kept, with a warning, where
 that binary could not be compiled. The result is checked with fmpy's validator.
+
+``fmi_version=3`` (``build --fmi-version 3``) builds the FMI 3.0 co-simulation FMU of the same
+slave and models: the adapter base is bundled with ``FMI_VERSION = 3`` (so the tag, the package
+name and the instantiation token differ from the FMI 2.0 build's), the model description is FMI
+3.0's, and the archive carries the project's FMI 3.0 binary (fmus/native/fmi3_python.c) as
+``binaries/x86_64-linux/<model>.so`` instead of pythonfmu's FMI 2.0 binaries and sources.
 """
 
 from __future__ import annotations

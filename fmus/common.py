@@ -54,6 +54,14 @@ escaped itself). It forwards errors and warnings always; pythonfmu's C layer for
 messages only when the instance was created with loggingOn = true (or fmi2SetDebugLogging
 enabled it).
 
+FMI 3.0: the build bundles this module with ``FMI_VERSION = 3`` into the FMI 3.0 FMUs, whose
+binary (fmus/native/fmi3_python.c) calls pythonfmu3's slave protocol (get_float64, set_int32,
+get_int64, ...: aliases and the Enumeration calls below). The variables keep their values and
+value references; what the host sees is `Var.kind` (Float64, Int32, Boolean for a Real flag,
+Enumeration for a String with choices), converted at the get and set calls (`_conversions`), the
+modelDescription is FMI 3.0's (`_fmi3_xml`), and the independent variable time has the value
+reference after the variables.
+
 This module imports only the standard library and pythonfmu: the build bundles it
 into each FMU under a name unique to the FMU and build.
 """

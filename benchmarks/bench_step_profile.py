@@ -7,7 +7,7 @@ loop's wall time minus the units' calls). Timing each call adds a little to ever
 timer's own cost, measured and subtracted), so the loop runs slower here than in
 bench_cosim.py; the shares are what this measures.
 
-    python benchmarks/bench_step_profile.py [--scenario NAME] [--fmus DIR] [--repeat N]
+    python benchmarks/bench_step_profile.py [--scenario NAME] [--fmus DIR] [--repeat N] [--fmi-version 2|3]
 """
 
 import argparse
@@ -77,9 +77,10 @@ def main():
     ap.add_argument("--scenario", default="heading-tracking")
     ap.add_argument("--fmus", default=None, help="folder with the FMUs (built if missing)")
     ap.add_argument("--repeat", type=int, default=3, help="flights per backend (the fastest is shown)")
+    ap.add_argument("--fmi-version", type=int, choices=(2, 3), default=2, help="FMI version of the FMUs")
     args = ap.parse_args()
-    sc = load_scenario(args.scenario)
-    fmus = ensure_fmus(args.fmus, sorted(set(sc.system.components.values())))
+    sc = load_scenario(args.scenario).with_overrides(fmi_version=args.fmi_version)
+    fmus = ensure_fmus(args.fmus, sorted(set(sc.system.components.values())), fmi_version=args.fmi_version)
     folder = str(next(iter(fmus.values())).parent)
     tick, wrapper = _timer_cost()
     print(f"{sc.name}: up to {sc.n_steps} steps at h = {sc.step} s, fastest of {args.repeat} per backend; "

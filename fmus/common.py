@@ -369,6 +369,7 @@ class AdapterBase(Fmi2Slave):
     _STEP_SETTABLE_REAL: ClassVar[frozenset]
     _SETTABLE_REAL_NAME: ClassVar[dict]
     _GET_CACHE: ClassVar[dict]
+    _TYPED_GET_CACHE: ClassVar[dict]
     _SET_CACHE: ClassVar[dict]
 
     def __init_subclass__(cls, **kwargs):
@@ -420,7 +421,7 @@ class AdapterBase(Fmi2Slave):
         cls._SETTABLE_REAL_NAME = {i: cls._NAMES[i] for i in cls._STEP_SETTABLE_REAL}
         # batched calls name the same value references every step: what each tuple of them
         # reads or writes is worked out once (see get_real, set_real)
-        cls._GET_CACHE, cls._SET_CACHE = {}, {}
+        cls._GET_CACHE, cls._SET_CACHE, cls._TYPED_GET_CACHE = {}, {}, {}
 
     # ------------------------------------------------------------------ lifecycle ----
 
@@ -705,10 +706,41 @@ class AdapterBase(Fmi2Slave):
         return entry
 
     def get_integer(self, vrs):
-        return self._get_checked(vrs, INTEGER)
+        return self._get_typed(vrs, INTEGER)
 
     def get_boolean(self, vrs):
-        return self._get_checked(vrs, BOOLEAN)
+        return self._get_typed(vrs, BOOLEAN)
+
+    def _get_typed(self, vrs, kind):
+        """An Integer (Int32) or Boolean get: a tuple of value references (the project's binary,
+        every step in FMI 3.0 for the flags) through a cached (names, conversions) entry; a list,
+        a reference of another kind, initialization or a value without a value of the kind
+        take the checked path, which says what is wrong."""
+        if type(vrs) is tuple and self._mode is not INITIALIZATION:
+            entry = self._TYPED_GET_CACHE.get((kind, vrs)) or self._typed_getter(kind, vrs)
+            if entry is not None:
+                names, convs, lazy = entry
+                if lazy and self._lazy_dirty:
+                    self._refresh_lazy()
+                store = self._store
+                try:
+                    return [conv(store[name]) for name, conv in zip(names, convs)]
+                except (TypeError, ValueError, OverflowError):
+                    pass
+        return self._get_checked(vrs, kind)
+
+    @classmethod
+    def _typed_getter(cls, kind, vrs: tuple):
+        """(names, conversions to the host's value, any lazy output?) for a tuple of value
+        references all of `kind`, cached; None otherwise."""
+        n, kinds = len(cls._SPEC), cls._KIND
+        if not vrs or not all(type(vr) is int and 0 <= vr < n and kinds[vr] == kind for vr in vrs):
+            return None
+        convs = tuple(cls._CONVERT[vr][0] if vr in cls._CONVERT else _same for vr in vrs)
+        entry = (tuple(cls._NAMES[vr] for vr in vrs), convs, not cls._LAZY_VRS.isdisjoint(vrs))
+        if len(cls._TYPED_GET_CACHE) < CALL_CACHE_SIZE:
+            cls._TYPED_GET_CACHE[(kind, vrs)] = entry
+        return entry
 
     def get_string(self, vrs):
         return self._get_checked(vrs, STRING)
@@ -1409,6 +1441,10 @@ def _initial_value(v: Var):
 
 def _placeholder(kind: str):
     return {REAL: math.nan, INTEGER: 0, BOOLEAN: False, STRING: "", ENUMERATION: 0}[kind]
+
+
+def _same(x):
+    return x
 
 
 def _conversions(v: Var):

@@ -46,11 +46,12 @@ class FMU3Unit(FMUUnit):
         self._comp = ctypes.c_void_p(self.fmu.component)
         self._set_real, self._get_real, self._do_step = lib.fmi3SetFloat64, lib.fmi3GetFloat64, lib.fmi3DoStep
         self._set_real.restype = self._get_real.restype = self._do_step.restype = ctypes.c_int
+        # the out-arguments as the addresses of buffers kept here (cheaper per call than
+        # converting pointer objects)
         self._do_step.argtypes = (ctypes.c_void_p, ctypes.c_double, ctypes.c_double, fmi3Boolean,
-                                  ctypes.POINTER(fmi3Boolean), ctypes.POINTER(fmi3Boolean),
-                                  ctypes.POINTER(fmi3Boolean), ctypes.POINTER(fmi3Float64))
+                                  ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
         self._step_out = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()]
-        self._step_refs = [ctypes.byref(x) for x in self._step_out]
+        self._step_refs = tuple(ctypes.addressof(x) for x in self._step_out)
 
     def _check(self, fname, status):
         if status > 1:    # fmi3Warning
@@ -169,7 +170,8 @@ class FMU3Unit(FMUUnit):
         self.fmu.exitInitializationMode()
 
     def do_step(self, t, h):
-        status = self._do_step(self._comp, t, h, True, *self._step_refs)
+        event, terminate, early, last = self._step_refs
+        status = self._do_step(self._comp, t, h, True, event, terminate, early, last)
         if status > 1:
             self._check("fmi3DoStep", status)
         if self._step_out[1].value:

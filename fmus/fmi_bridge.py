@@ -50,27 +50,66 @@ def load_class(resources, module_name, model_identifier):
     script again at every instantiation); the class is the one named like the model
     identifier, else the most derived `pythonfmu.Fmi2Slave` subclass the module defines.
     """
-    import importlib
-
-    if resources not in sys.path:
-        sys.path.insert(0, resources)
     module = sys.modules.get(module_name)
     if module is None:
-        module = importlib.import_module(module_name)
+        module = _import_slave(resources, module_name)
     cls = getattr(module, model_identifier, None)
     if isinstance(cls, type) and hasattr(cls, "do_step"):
         return cls
-    from pythonfmu.fmi2slave import Fmi2Slave
-
     best, depth = None, -1
     for value in vars(module).values():
-        if isinstance(value, type) and issubclass(value, Fmi2Slave) and value is not Fmi2Slave \
-                and value.__module__ == module_name and len(value.__mro__) > depth:
+        if isinstance(value, type) and value.__module__ == module_name and len(value.__mro__) > depth \
+                and any(_is_fmi2slave(base) for base in value.__mro__[1:]):
             best, depth = value, len(value.__mro__)
     if best is None:
         raise ImportError(f"the slave module {module_name!r} defines no class {model_identifier!r} "
                           f"and no pythonfmu Fmi2Slave subclass")
     return best
+
+
+def _is_fmi2slave(cls):
+    # by name: the slave may run on the FMU's own copy of pythonfmu, not the host's
+    return cls.__name__ == "Fmi2Slave" and cls.__module__ == "pythonfmu.fmi2slave"
+
+
+def _import_slave(resources, module_name):
+    """Import the slave module from the FMU's resources folder, and leave the host as it was.
+
+    The folder is on sys.path only while the module imports: its modules, the model package
+    and the slave, have names of their own, and the package imports the rest of itself
+    relatively. The folder also holds the copy of pythonfmu that pythonfmu's builder bundles
+    (without its builder's binaries), which the slave imports where the host has not imported
+    pythonfmu itself. Where the host has a pythonfmu of its own on its path, that copy leaves
+    sys.modules again after the import (the slave keeps what it took from it), so the host's
+    next `import pythonfmu` gets its own, not a copy in a folder the host may delete.
+    """
+    import importlib
+
+    had_pythonfmu = "pythonfmu" in sys.modules
+    sys.path.insert(0, resources)
+    try:
+        module = importlib.import_module(module_name)
+    finally:
+        try:
+            sys.path.remove(resources)
+        except ValueError:
+            pass
+    if not had_pythonfmu:
+        _release_bundled_pythonfmu(resources)
+    return module
+
+
+def _release_bundled_pythonfmu(resources):
+    from importlib.machinery import PathFinder
+
+    mod = sys.modules.get("pythonfmu")
+    where = os.path.realpath(getattr(mod, "__file__", None) or "")
+    if not where.startswith(os.path.join(os.path.realpath(resources), "")):
+        return                       # not the FMU's copy
+    if PathFinder.find_spec("pythonfmu", sys.path) is None:
+        return                       # the host has none: the copy serves any later import
+    for name in [n for n in sys.modules if n == "pythonfmu" or n.startswith("pythonfmu.")]:
+        del sys.modules[name]
 
 
 def describe(exc):

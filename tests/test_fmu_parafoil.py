@@ -512,6 +512,35 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
     assert h[-1] == pytest.approx(1000.0 - w_c * 1.0, abs=1e-6)     # a steady glide for 1 s
 
 
+_HOST_AFTER_FMUS = """
+import json, sys
+from fmpy import simulate_fmu
+for path in sys.argv[1:] + sys.argv[1:2]:          # a second instance of the first one too
+    simulate_fmu(path, stop_time=0.05, output_interval=0.01)
+import pythonfmu
+from pythonfmu import builder
+print(json.dumps({"pythonfmu": pythonfmu.__file__, "builder": builder.__file__,
+                  "resources_on_path": [p for p in sys.path if "resources" in p]}))
+"""
+
+
+def test_a_python_host_keeps_its_own_path_and_pythonfmu_after_loading_fmus(built_fmus):
+    """fmpy extracts an FMU into a folder it deletes afterwards; the folder holds the copy of
+    pythonfmu the builder bundles. The host's own pythonfmu (the installed one, found by a
+    fresh interpreter) is what it imports after running FMUs, and its path is as it was."""
+    import subprocess
+
+    installed = subprocess.run([sys.executable, "-c", "import pythonfmu; print(pythonfmu.__file__)"],
+                               capture_output=True, text=True, check=True).stdout.strip()
+    paths = [str(built_fmus[m]) for m in ("WindAtmosphere", "Parafoil9DOF")]
+    out = subprocess.run([sys.executable, "-c", _HOST_AFTER_FMUS, *paths], capture_output=True,
+                         text=True, check=True)
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["pythonfmu"] == installed
+    assert Path(seen["builder"]).parent == Path(installed).parent
+    assert seen["resources_on_path"] == []
+
+
 @pytest.mark.filterwarnings("ignore:the compiled module eq4 does not match")
 def test_two_builds_of_different_code_run_side_by_side(fmu, tmp_path):
     """A build from a modified model (gravity 9.0) and the normal one, in one process.

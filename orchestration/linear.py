@@ -421,6 +421,22 @@ def modal_weights(sys) -> list:
     return sorted(zip(lam, w), key=lambda p: -p[1])
 
 
+DOMINANT_SHARE = 0.01      # a mode is a dominant pole of a loop when it carries this share of its DC gain
+
+
+def sampled_poles(sys) -> list:
+    """[(s, weight)] of a minimal discrete SISO loop: each mode's continuous equivalent
+    s = ln(z)/dt with its share of the DC gain (`modal_weights`), largest share first."""
+    h = float(sys.dt)
+    return [(complex(np.log(complex(z))) / h, float(w)) for z, w in modal_weights(sys)]
+
+
+def dominant_poles(poles, share: float = DOMINANT_SHARE) -> list:
+    """The poles [(s, weight)] whose modes carry at least `share` of the DC gain, sorted by
+    real part (slowest first) and imaginary part."""
+    return sorted((p for p, w in poles if w >= share), key=lambda z: (-z.real, z.imag))
+
+
 def dt_bandwidth(sys, dbdrop: float = -3.0) -> float:
     """First frequency [rad/s] where |G(e^{j w h})| falls dbdrop below the DC gain G(1)
     (inf if not below the Nyquist frequency, nan if the DC gain is infinite)."""
@@ -894,12 +910,28 @@ class Analysis:
                 "outer_phase_margin_deg": m["phase_margin_deg"], "inner_stable": stable_i,
                 "outer_stable": stable_o, "ok": ok}
 
-    def sampled_loop(self, mode: str, h: float, coupling: str, output: str):
+    def sampled_dominant_poles(self, h: float, coupling: str = "gauss-seidel") -> dict:
+        """The dominant poles (continuous equivalents, `dominant_poles`) of the sampled inner
+        loop r_cmd -> r_p and the sampled closed outer loop psi_cmd -> psi_p."""
+        gi = minimal(self.sampled_loop("yaw_rate", h, coupling, "r_p"), self.minimal_tol)
+        go = minimal(self.sampled_closed_outer(h, coupling), self.minimal_tol)
+        out = {"inner": dominant_poles(sampled_poles(gi)), "outer": dominant_poles(sampled_poles(go))}
+        if "turn" in self.ops:
+            gt = minimal(self.sampled_loop("yaw_rate", h, coupling, "r_p", op="turn"), self.minimal_tol)
+            out["inner_turn"] = dominant_poles(sampled_poles(gt))
+        return out
+
+    def sampled_turn_bandwidth(self, h: float, coupling: str = "gauss-seidel") -> float:
+        """The -3 dB bandwidth of the sampled inner loop at the steady turn."""
+        return bandwidth(minimal(self.sampled_loop("yaw_rate", h, coupling, "r_p", op="turn"), self.minimal_tol))
+
+    def sampled_loop(self, mode: str, h: float, coupling: str, output: str, op: str | None = None):
         """The discretised loop: command -> output, as a discrete state-space system. The
         plant is discretised exactly (ZOH); the controller is its own sampled form
-        (`discrete_controller`), observer state included."""
+        (`discrete_controller`), observer state included. op: the operating point (default
+        the mode's own; "turn": the steady turn, with mode 'yaw_rate')."""
         import control
-        op = self.ops[mode]
+        op = self.ops[op or mode]
         cfg = self.config
         A, B = np.asarray(op.plant.A), np.asarray(op.plant.B)
         nx = len(self.states)
@@ -1209,6 +1241,36 @@ def _zero_dynamics_text(z: dict, turn: bool = False) -> str:
             f"max real part {z['max_real']:.4f} 1/s\n    {_fmt_poles(z['modes'], 20)}")
 
 
+def bode_figure(path: Path, title: str, systems, w, wc: float | None = None) -> Path:
+    """A Bode plot of [(system, line style, label)] (continuous or discrete, the latter up to its
+    Nyquist frequency) over the frequencies w [rad/s]; a grey line at -3 dB, or at 0 dB and the
+    crossover wc with -180 deg for an open loop."""
+    import control
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
+    for sys, style, lab in systems:
+        if not isinstance(sys, control.StateSpace):
+            sys = control.ss(sys)
+        ww = w[w < math.pi / sys.dt] if sys.isdtime(strict=True) else w
+        g = freq_response(sys, ww)
+        a1.semilogx(ww, 20 * np.log10(np.abs(g)), style, label=lab)
+        a2.semilogx(ww, np.degrees(np.unwrap(np.angle(g))), style, label=lab)
+    a1.axhline(-3.0 if wc is None else 0.0, color="grey", lw=0.8)
+    if wc is not None and math.isfinite(wc):
+        a1.axvline(wc, color="grey", lw=0.8)
+        a2.axhline(-180.0, color="grey", lw=0.8)
+    a1.set_ylabel("magnitude [dB]")
+    a2.set_ylabel("phase [deg]")
+    a2.set_xlabel("frequency [rad/s]")
+    a1.set_title(title)
+    a1.grid(True, which="both", alpha=0.3)
+    a2.grid(True, which="both", alpha=0.3)
+    a1.legend(fontsize=8)
+    return save_figure(fig, path)
+
+
 def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
     """Bode plots (inner closed loop, outer open and closed loop) and step responses, each
     with the ideal cascade dashed and the sampled loop at step h."""
@@ -1222,14 +1284,6 @@ def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
     w_r = analysis.ndi.omega_r
     w = np.geomspace(0.01 * w_r, 20.0 * w_r, 600)        # 0.05 to 100 rad/s for omega_r = 5
 
-    def fr(sys, w):
-        if not isinstance(sys, control.StateSpace):
-            sys = control.ss(sys)
-        if sys.isdtime(strict=True):
-            w = w[w < math.pi / sys.dt]
-        g = freq_response(sys, w)
-        return w, np.abs(g), np.unwrap(np.angle(g))
-
     files = []
     cases = [("inner_bode.png", "inner loop r_cmd -> r_p", analysis.inner_tf(), ideal["inner"],
               analysis.sampled_loop("yaw_rate", h, "gauss-seidel", "r_p"),
@@ -1242,25 +1296,9 @@ def plot(analysis: Analysis, doc: dict, out_dir: Path, h: float = 0.01) -> list:
               analysis.sampled_loop("heading", h, "gauss-seidel", "psi_p"),
               analysis.sampled_loop("heading", h, "jacobi", "psi_p"), None)]
     for fname, title, G, Gi, Gs, Gj, wc in cases:
-        fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-        for sys, style, lab in ((G, "-", analysis.plant_label), (Gi, "k--", "ideal cascade"),
-                                (Gs, ":", f"sampled, Gauss-Seidel, h = {h:g} s"),
-                                (Gj, "-.", f"sampled, Jacobi, h = {h:g} s")):
-            ww, mag, ph = fr(sys, w)
-            a1.semilogx(ww, 20 * np.log10(mag), style, label=lab)
-            a2.semilogx(ww, np.degrees(ph), style, label=lab)
-        a1.axhline(-3.0 if wc is None else 0.0, color="grey", lw=0.8)
-        if wc is not None:
-            a1.axvline(wc, color="grey", lw=0.8)
-            a2.axhline(-180.0, color="grey", lw=0.8)
-        a1.set_ylabel("magnitude [dB]")
-        a2.set_ylabel("phase [deg]")
-        a2.set_xlabel("frequency [rad/s]")
-        a1.set_title(title)
-        a1.grid(True, which="both", alpha=0.3)
-        a2.grid(True, which="both", alpha=0.3)
-        a1.legend(fontsize=8)
-        files.append(save_figure(fig, out_dir / fname))
+        files.append(bode_figure(out_dir / fname, title, ((G, "-", analysis.plant_label), (Gi, "k--", "ideal cascade"),
+                                                          (Gs, ":", f"sampled, Gauss-Seidel, h = {h:g} s"),
+                                                          (Gj, "-.", f"sampled, Jacobi, h = {h:g} s")), w, wc))
     # step responses
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
     for ax, loop, Gi, tmax, lab in ((axes[0], "inner", ideal["inner"], 10.0 / w_r, "r_p / r_cmd"),
@@ -1300,6 +1338,13 @@ def _jsonable(o):
 
 
 def _cmd_linear(args) -> int:
+    if args.fmus is not None:
+        from .fmu_linear import cmd_fmu_linear
+        return cmd_fmu_linear(args)
+    for opt, val in (("--system", args.system), ("--method", args.method if args.method != "auto" else None),
+                     ("--turn-rate", args.turn_rate)):
+        if val is not None:
+            raise ModelInputError(f"{opt} = {val}: only with --fmus DIR (the analysis of the FMUs)")
     from ..models.controller import onboard_model
     from .cli import _trim_vehicle
     kind, vehicle = _trim_vehicle(args.vehicle) if args.vehicle else ("parafoil", default_vehicle())
@@ -1374,4 +1419,19 @@ def add_linear_subcommand(subparsers) -> None:
     p.add_argument("--no-robustness", action="store_true",
                    help="skip the robustness runs (onboard lateral control derivatives x 0.8 and x 1.2)")
     p.add_argument("--no-plots", action="store_true", help="skip the figures")
+    p.add_argument("--fmus", default=None, metavar="DIR",
+                   help="analyse the co-simulated FMUs of DIR instead of the Python models: identified through FMI "
+                        "(snapshots and pulses, or step responses where an FMU cannot save its state) as the "
+                        "sampled-data system at the communication step --h (default 0.01 s), around the trimmed "
+                        "glide and a steady turn; --omega-r/--omega-psi are then the design checked against "
+                        "(default 5 and 2)")
+    p.add_argument("--system", default=None, metavar="FILE",
+                   help="with --fmus: the system file wiring them (default the built-in default system), e.g. a "
+                        "user's controller FMU as DIR/NDIController.fmu in the controller's place")
+    p.add_argument("--method", default="auto", choices=("auto", "snapshot", "steps"),
+                   help="with --fmus: identification from FMU-state snapshots (auto: where every FMU can save and "
+                        "restore its state) or from step responses in one run")
+    p.add_argument("--turn-rate", type=finite_float, default=None, metavar="DEG_S",
+                   help="with --fmus: the steady turn's r_cmd (default: the yaw rate the plant settles to with "
+                        "delta_a = --delta-a, default 0.05, held in the controller's open-loop mode)")
     p.set_defaults(func=_cmd_linear)

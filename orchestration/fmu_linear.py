@@ -66,6 +66,7 @@ MODE_OUTPUTS = ("phi_p", "theta_p", "phi_b", "theta_b", "p_p", "q_p", "r_p", "p_
                 "alpha_p", "beta_p", "V_a", "gamma")
 NEUTRAL_Z = 1e-3          # |z - 1| / h [1/s] below which an identified mode is neutral
 MODE_CONSISTENCY = 3      # outputs that must show a mode for it to count as identified
+ERA_ROWS = 200           # block rows of ERA's Hankel matrix at most (the largest order it can fit)
 ERA_MODE_FLOOR = 1e-7     # relative Hankel singular value below which a mode is not fitted
 
 
@@ -84,14 +85,15 @@ def era(markov, dt: float, order: int | None = None, rel_tol: float = 1e-9, rows
     markov: (N, p, m) array, markov[k] the outputs k+1 steps after a unit pulse at step 0 (Y_1 ...
     Y_N; the direct term Y_0 is zero for a sampled loop whose command acts over the next step).
     order: the model order; None: the number of singular values above rel_tol times the largest.
-    rows: block rows of the Hankel matrix (default half the parameters). Returns
+    rows: block rows of the Hankel matrix (default half the parameters, at most ERA_ROWS: the
+    order it can give; the columns take the rest of the record). Returns
     (control.StateSpace with dt, singular values)."""
     import control
     Y = np.asarray(markov, dtype=float)
     if Y.ndim == 1:
         Y = Y[:, None, None]
     N, p, m = Y.shape
-    r = N // 2 if rows is None else int(rows)
+    r = min(N // 2, ERA_ROWS) if rows is None else int(rows)
     s = N - r
     if r < 1 or s < 1:
         raise FmuLinearError(f"ERA needs at least 2 Markov parameters; got {N}")
@@ -573,9 +575,12 @@ def _reaches(system, a: str, b: str) -> bool:
 
 
 def _siso(exp: Experiments, h: float):
-    """ERA of the loop's own output, order from the distortion measured."""
+    """ERA of the loop's own output, its order from the distortion measured; the modes whose
+    residue is below ten times that distortion (of the largest) dropped: below it the data do not
+    tell a mode from the fit's own (`linear._drop_negligible_modes`)."""
+    from .linear import _drop_negligible_modes
     G, S = era(exp.markov[:, 0], h, rel_tol=max(exp.distortion, 1e-9))
-    return G, S
+    return _drop_negligible_modes(G, rel=max(10.0 * exp.distortion, 1e-9)), S
 
 
 def _loop_figures(G, h: float) -> dict:
@@ -791,6 +796,10 @@ class FmuAnalysis:
             return {"modes": [], "stable": None, "max_real": None, "loop_poles": [], "unresolved": [],
                     "error": self.turn_error if which == "inner_turn" else "the controller has no r_cmd input"}
         e = self.experiments[which]
+        if e.method != "snapshot":
+            return {"modes": [], "stable": None, "max_real": None, "loop_poles": [], "unresolved": [],
+                    "error": f"not identified by the step method (its distortion, {e.distortion:.1e}, hides the weak "
+                             f"modes, and what the trend does not remove is common to every output)"}
         h = self.config.h
         M = e.markov
         t_rec = M.shape[0] * h
@@ -920,6 +929,8 @@ def report_text(doc: dict) -> str:
     for key, label in (("zero_dynamics", "glide"), ("zero_dynamics_turn", "steady turn")):
         z = doc[key]
         if z.get("error"):
+            if key == "zero_dynamics" or doc["zero_dynamics"].get("error") != z["error"]:
+                L.append(f"  zero dynamics ({label}): {z['error']}")
             continue
         head = f"  zero dynamics as identified ({label})"
         if not z["modes"]:

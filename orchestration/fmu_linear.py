@@ -177,7 +177,7 @@ class FmuSystem:
         if v.causality not in causalities:
             raise FmuLinearError(f"{self.paths[model]} ({inst}): variable {name!r} is {v.causality}; expected "
                                  f"{' or '.join(causalities)} ({why})")
-        if v.type != "Real" and why != "the controller's mode":
+        if v.type != "Real":
             raise FmuLinearError(f"{self.paths[model]} ({inst}): variable {name!r} is {v.type}; expected Real ({why})")
 
     def _check_interface(self):
@@ -741,7 +741,7 @@ class FmuAnalysis:
                     self.experiments[ch.name] = idf.identify_steps(ch, cfg.amplitude)
             if snap is not None:
                 fs.free(snap)
-            self.runs, self.steps = idf.runs, None
+            self.runs = idf.runs
         finally:
             fs.terminate()
         for name, e in self.experiments.items():

@@ -14,7 +14,6 @@ line's errors.
 from __future__ import annotations
 
 import dataclasses
-import math
 import shutil
 from pathlib import Path
 
@@ -256,3 +255,70 @@ def test_an_fmu_that_cannot_save_its_state_is_identified_from_step_responses(pd_
     ref = pd_oracle(d["operating_points"]["glide"]["rho"])
     assert abs(d["outer"]["crossover"] / ref["crossover"] - 1) < FALLBACK_REL
     assert abs(d["outer"]["phase_margin_deg"] - ref["phase_margin_deg"]) < FALLBACK_PM_DEG
+
+
+@pytest.mark.slow
+def test_fmu_level_figures_equal_the_model_level_under_jacobi_coupling(fmu_dir, model):
+    """The default system with Jacobi coupling (the command one step late): the same figures
+    as the model-level Jacobi loop within 1 %, the delay's fast pole pair included."""
+    from parafoil_cosim.orchestration.runspec import load_system
+    system = dataclasses.replace(load_system("default"), coupling="jacobi", name="parafoil-ndi-jacobi")
+    a = FmuAnalysis(FmuLinearConfig(fmu_dir=fmu_dir, system=system))
+    d = a.report()
+    m = model["glide"]
+    s = m.sampled(H, "jacobi")
+    dom = m.sampled_dominant_poles(H, "jacobi")
+    assert _close(d["inner"]["bandwidth"], s["inner_bandwidth"])
+    assert _close(d["outer"]["crossover"], s["outer_crossover"])
+    assert _close(d["outer"]["phase_margin_deg"], s["outer_phase_margin_deg"])
+    assert _poles_match(d["inner"]["dominant_poles"], dom["inner"])
+    assert _poles_match(d["outer"]["dominant_poles"], dom["outer"])
+
+
+# ----- the command line ---------------------------------------------------------------------------
+
+def _cli(args, capsys):
+    from parafoil_cosim.orchestration.cli import main
+    code = main(["linear"] + [str(a) for a in args])
+    return code, capsys.readouterr()
+
+
+def test_cli_runs_a_user_controller_and_writes_its_report(pd_dirs, tmp_path, capsys):
+    """The PD controller through the command line: exit status 1 (its heading loop misses the
+    NDI design), the report names the controller and the loops it has, linear.json and the plots."""
+    import json
+    code, out = _cli(["--fmus", pd_dirs["state"], "--system", PD_SYSTEM, "--out", tmp_path], capsys)
+    assert code == 1, out.err
+    assert "PDHeadingController" in out.out and "no yaw-rate command r_cmd" in out.out
+    doc = json.loads((tmp_path / "linear.json").read_text())
+    assert doc["checks"]["outer"] is False and doc["method"] == "snapshot"
+    assert {p.name for p in tmp_path.glob("*.png")} == {"outer_open_bode.png", "outer_closed_bode.png", "steps.png"}
+
+
+def test_cli_errors_name_what_is_wrong(tmp_path, fmu_dir, pd_dirs, capsys):
+    """Bad input: one line naming the offending value and what was expected, exit status 2."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(fmu_dir / "Sensors.fmu", other / "Thing.fmu")
+    open_loop = tmp_path / "open.toml"
+    open_loop.write_text(PD_SYSTEM.read_text().replace('["controller.delta_a", "parafoil.delta_a"]', ""))
+    unwired = tmp_path / "unwired.toml"
+    unwired.write_text(PD_SYSTEM.read_text().replace('["parafoil.psi_p", "controller.psi_p"], ', ""))
+    cases = [
+        (["--fmus", tmp_path / "nowhere"], "not a folder"),
+        (["--fmus", empty], "no NDIController.fmu"),
+        (["--fmus", other], "FMUs there: Thing.fmu"),
+        (["--fmus", pd_dirs["state"]], "no variable 'wind_n'; expected the destination of connection "
+                                       "wind.wind_n -> controller.wind_n"),
+        (["--fmus", pd_dirs["state"], "--system", open_loop], "does not close the loop"),
+        (["--fmus", pd_dirs["state"], "--system", unwired], "controller.psi_p is fed by no connection"),
+        (["--fmus", fmu_dir, "--h", "0.01", "0.02"], "give one communication step"),
+        (["--fmus", fmu_dir, "--mismatch", "0.8"], "not with --fmus"),
+        (["--system", PD_SYSTEM], "only with --fmus"),
+        (["--fmus", pd_dirs["nostate"], "--system", PD_SYSTEM, "--method", "snapshot"], "canGetAndSetFMUstate false"),
+    ]
+    for args, text in cases:
+        code, out = _cli(args + ["--no-plots", "--out", tmp_path / "out"], capsys)
+        assert code == 2 and text in out.err and len(out.err.strip().splitlines()) == 1, (args, out.err)

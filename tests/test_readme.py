@@ -62,6 +62,12 @@ def test_readme_linear_figures_are_the_analysis():
 
 
 @pytest.mark.slow
+def test_readme_fmu_linear_figures_are_the_analysis():
+    assert _section("fmu_linear") == _figures().fmu_linear(), \
+        "README figures:fmu_linear is stale: run tools/readme_figures.py --write fmu_linear"
+
+
+@pytest.mark.slow
 def test_the_scenarios_settle_in_the_trims_the_readme_gives():
     """The scenario table's figures are the trims of the scenarios' controls: flown (direct
     backend), the scenarios end in those trims at the density of their height."""

@@ -331,6 +331,70 @@ def linear() -> str:
     return "\n".join(lines) + "\n"
 
 
+def fmu_linear() -> str:
+    """The FMU-level linear analysis of our FMUs (built here) beside the model-level sampled-data
+    analysis at the same step, coupling and operating points, and the step-response fallback."""
+    import tempfile
+
+    from parafoil_cosim.fmus.build import build_fmus
+    from parafoil_cosim.orchestration.fmu_linear import FmuAnalysis, FmuLinearConfig
+    from parafoil_cosim.orchestration.linear import Analysis, LinearConfig
+    h = 0.01
+    with tempfile.TemporaryDirectory() as d:
+        build_fmus(d, names=["WindAtmosphere", "NDIController", "Parafoil9DOF"])
+        snap = FmuAnalysis(FmuLinearConfig(fmu_dir=d)).report()
+        steps = FmuAnalysis(FmuLinearConfig(fmu_dir=d, method="steps")).report()
+    g, t = snap["operating_points"]["glide"], snap["operating_points"]["turn"]
+    mg = Analysis(LinearConfig(rho=g["rho"]))
+    mt = Analysis(LinearConfig(rho=t["rho"], turn_delta_a=t["delta_a"]))
+    s = mg.sampled(h, "gauss-seidel")
+    dom, dom_t = mg.sampled_dominant_poles(h), mt.sampled_dominant_poles(h)
+
+    def poles(ps):
+        ps = [complex(*p) if not isinstance(p, complex) else p for p in ps]
+        return ", ".join(f"{p.real:.3f} +- {abs(p.imag):.3f}j" if abs(p.imag) > 1e-9 else f"{p.real:.3f}"
+                         for p in ps if p.imag >= -1e-9 or abs(p.imag) <= 1e-9)
+
+    def rel(a, b):
+        return f"{100 * (a / b - 1):+.3f} %"
+
+    rows = [("inner loop `r_cmd -> r_p` bandwidth, glide [rad/s]", s["inner_bandwidth"],
+             snap["inner"]["bandwidth"], steps["inner"]["bandwidth"]),
+            ("inner loop bandwidth, steady turn [rad/s]", mt.sampled_turn_bandwidth(h),
+             snap["inner_turn"]["bandwidth"], steps["inner_turn"]["bandwidth"]),
+            ("heading loop gain crossover [rad/s]", s["outer_crossover"], snap["outer"]["crossover"],
+             steps["outer"]["crossover"])]
+    lines = ["| figure (h = 0.01 s, Gauss-Seidel) | model level (Python models, sampled) | FMUs, snapshots and pulses "
+             "| FMUs, step fallback |", "|---|---|---|---|"]
+    for name, m, a, b in rows:
+        lines.append(f"| {name} | {m:.4f} | {a:.4f} ({rel(a, m)}) | {b:.4f} ({rel(b, m)}) |")
+    pm = s["outer_phase_margin_deg"]
+    lines.append(f"| its phase margin [deg] | {pm:.3f} | {snap['outer']['phase_margin_deg']:.3f} "
+                 f"({snap['outer']['phase_margin_deg'] - pm:+.3f} deg) | {steps['outer']['phase_margin_deg']:.3f} "
+                 f"({steps['outer']['phase_margin_deg'] - pm:+.3f} deg) |")
+    for name, m, key in (("dominant poles, inner loop (glide) [1/s]", dom["inner"], "inner"),
+                         ("dominant poles, inner loop (turn) [1/s]", dom_t["inner_turn"], "inner_turn"),
+                         ("dominant poles, heading loop closed [1/s]", dom["outer"], "outer")):
+        lines.append(f"| {name} | {poles(m)} | {poles(snap[key]['dominant_poles'])} | "
+                     f"{poles(steps[key]['dominant_poles'])} |")
+    zd, zdt = snap["zero_dynamics"], snap["zero_dynamics_turn"]
+    n_model = len(mg.zero_dynamics("yaw_rate")["modes"]), len(mt.zero_dynamics("turn")["modes"])
+    lines.append(f"| zero-dynamics modes identified, glide / turn | {n_model[0]} / {n_model[1]} (all, continuous) | "
+                 f"{len(zd['modes'])} / {len(zdt['modes'])}, slowest {zd['max_real']:.3f} / {zdt['max_real']:.3f} 1/s "
+                 f"| not identified |")
+    worst = max(abs(steps[k][f] / r - 1) for k, f, r in (("inner", "bandwidth", s["inner_bandwidth"]),
+                                                         ("outer", "crossover", s["outer_crossover"])))
+    text = (f"\nOperating points as the FMUs flew them: the glide after {g['time']:g} s (rho {g['rho']:.4f} kg/m3), "
+            f"the turn at r_cmd {t['r_cmd_deg_s']:.3f} deg/s (rho {t['rho']:.4f} kg/m3, delta_a {t['delta_a']:.4f}); "
+            f"the model-level analysis at the same densities and turn. Snapshot experiments: "
+            f"{snap['runs']} runs of {snap['experiments'][0]['steps']} steps, pulse amplitude "
+            f"{snap['experiments'][0]['amplitude']:.0e}, the largest distortion "
+            f"{max(e['distortion'] for e in snap['experiments']):.1e}. The step fallback is within "
+            f"{100 * worst:.1f} % on the bandwidth and crossover and "
+            f"{abs(steps['outer']['phase_margin_deg'] - pm):.2f} deg on the phase margin.\n")
+    return "\n".join(lines) + "\n" + text
+
+
 def rk4() -> str:
     """The plant's RK4 step limit at the trimmed glide, as the FMU computes it."""
     from parafoil_cosim.models.dynamics import model_params
@@ -405,7 +469,7 @@ def sensors() -> str:
 
 
 SECTIONS = {"vehicle": vehicle, "bifurcation": bifurcation, "scenarios": scenarios, "joint": joint, "linear": linear, "rk4": rk4,
-            "sensors": sensors}
+            "sensors": sensors, "fmu_linear": fmu_linear}
 
 
 def block(name: str) -> re.Pattern:

@@ -78,7 +78,7 @@ class FmuLinearError(ModelInputError):
 
 def era(markov, dt: float, order: int | None = None, rel_tol: float = 1e-9, rows: int | None = None):
     """A discrete state-space realization of Markov parameters by the eigensystem realization
-    algorithm (Juang and Pappa, J. Guidance 8(5), 1985): the block Hankel matrices H0 = [Y_(i+j+1)]
+    algorithm (ERA): the block Hankel matrices H0 = [Y_(i+j+1)]
     and H1 = [Y_(i+j+2)], the SVD H0 = U S V^T truncated to n, A = S^-1/2 U^T H1 V S^-1/2,
     B = the first m columns of S^1/2 V^T, C = the first p rows of U S^1/2, D = 0.
 
@@ -131,7 +131,12 @@ class FmuSystem:
     commands: {instance: [input names]} set by the caller every step (inputs no connection
     feeds); record: ["instance.output", ...] returned every step. The units are the master's
     (`master.FMUUnit`), bound to their connected inputs plus the commands and to their
-    connected outputs plus the recorded ones."""
+    connected outputs plus the recorded ones.
+
+    It starts and steps the units as `master.CoSimulation` does (the same order, start values,
+    initial links and coupling; a test holds its unperturbed flight equal to the master's bit
+    for bit) but from the FMUs' own model descriptions: the master binds every output the
+    project's component declares, which a user's FMU in a unit's place need not have."""
 
     def __init__(self, fmu_dir, system, h: float, *, parameters: dict | None = None,
                  commands: dict | None = None, record=(), t0: float = 0.0):
@@ -999,9 +1004,7 @@ def plot(analysis: FmuAnalysis, doc: dict, out_dir: Path) -> list:
 
 def cmd_fmu_linear(args) -> int:
     """`parafoil-cosim linear --fmus DIR`: the report, DIR_OUT/linear.json and the plots."""
-    import json
-
-    from .linear import _jsonable
+    from .linear import write_results
     for opt, val in (("--vehicle", args.vehicle), ("--mismatch", args.mismatch)):
         if val is not None:
             raise FmuLinearError(f"{opt} = {val}: not with --fmus (the FMUs carry their own models)")
@@ -1019,14 +1022,4 @@ def cmd_fmu_linear(args) -> int:
                           turn_delta_a=args.delta_a if args.delta_a is not None else 0.05,
                           turn_rate=math.radians(args.turn_rate) if args.turn_rate is not None else None)
     doc = analyse_fmus(cfg)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [] if args.no_plots else plot(doc["_analysis"], doc, out)
-    clean = _jsonable(doc)
-    (out / "linear.json").write_text(json.dumps(clean, indent=2))
-    if args.json:
-        print(json.dumps(clean, indent=2))
-    else:
-        print(report_text(doc))
-        print(f"results: {out / 'linear.json'}" + "".join(f", {f}" for f in files))
-    return 0 if doc["ok"] else 1
+    return write_results(doc, args, report_text, lambda out: plot(doc["_analysis"], doc, out))

@@ -1365,16 +1365,22 @@ def _cmd_linear(args) -> int:
     cfg = LinearConfig(vehicle=vehicle, ndi=ndi, mismatch=args.mismatch, rho=args.rho, delta_s=args.delta_s,
                        turn_delta_a=args.delta_a, h_list=tuple(args.h) if args.h else DEFAULT_H)
     doc = analyse(cfg, robustness=not args.no_robustness)
+    h = args.h[0] if args.h and len(args.h) == 1 else 0.01
+    return write_results(doc, args, report_text, lambda out: plot(doc["_analysis"], doc, out, h=h))
+
+
+def write_results(doc: dict, args, text, plots) -> int:
+    """An analysis' output: OUT/linear.json, the plots (`plots(out)` -> their files) unless
+    --no-plots, the report (`text(doc)`) or the JSON on stdout; the exit status of its checks."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    files = [] if args.no_plots else plot(doc["_analysis"], doc, out,
-                                          h=args.h[0] if args.h and len(args.h) == 1 else 0.01)
+    files = [] if args.no_plots else plots(out)
     clean = _jsonable(doc)
     (out / "linear.json").write_text(json.dumps(clean, indent=2))
     if args.json:
         print(json.dumps(clean, indent=2))
     else:
-        print(report_text(doc))
+        print(text(doc))
         print(f"results: {out / 'linear.json'}" + "".join(f", {f}" for f in files))
     return 0 if doc["ok"] else 1
 

@@ -9,7 +9,6 @@ host (fmpy) making the same calls.
 
 from __future__ import annotations
 
-import dataclasses
 import shutil
 import subprocess
 import sys
@@ -311,15 +310,18 @@ def _normalize(line):
     return tuple(parts[:3]) + (float(parts[3]),)
 
 
-def test_the_fmi3_binary_in_a_c_host_without_python_equals_a_python_host(host3, controller3, built_fmus3):
+@pytest.mark.parametrize("thread", [False, True], ids=["main thread", "worker thread"])
+def test_the_fmi3_binary_in_a_c_host_without_python_equals_a_python_host(host3, controller3, built_fmus3, thread):
     """From a clean environment the binary starts a Python itself; the values equal fmpy's bit for
-    bit; the thread keeps one Python thread state; a restored state replays the same steps; a
+    bit; the calling thread (the host's main thread, or a worker thread it started, as libcosim
+    steps its units) keeps one Python thread state; a restored state replays the same steps; a
     corrupted one is refused with the reason and the host goes on."""
     root, guid, vr = controller3
     lines = _script(vr)
     r = subprocess.run([str(host3), str(root / "binaries" / "x86_64-linux" / "NDIController.so"), guid,
-                        str(root / "resources") + "/"], input="\n".join(lines) + "\n", capture_output=True,
-                       text=True, env=c_host.clean_env(), timeout=300)
+                        str(root / "resources") + "/"] + (["thread"] if thread else []),
+                       input="\n".join(lines) + "\n", capture_output=True, text=True, env=c_host.clean_env(),
+                       timeout=300)
     assert r.returncode == 0, r.stderr
     got = r.stdout.splitlines()
     # the one failure is the corrupted state's; fmi3DoStep's flags stay false
@@ -344,3 +346,21 @@ def test_a_bad_resource_path_gives_a_null_instance_and_the_reason(host3, control
     assert r.returncode == 0 and "instance null" in r.stdout
     (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("log")]
     assert line.startswith("log 3 logStatusError fmi3InstantiateCoSimulation:") and says in line, line
+
+
+@pytest.mark.slow
+def test_memory_per_instantiate_free_cycle_stays_below_2_kB(host3, built_fmus3, tmp_path):
+    """1000 cycles of instantiate, initialize, one step, terminate, free of the wind FMU, after
+    300 to warm up, in a C host: the FMI 3.0 entry points free what they allocate, as the FMI
+    2.0 ones do (pythonfmu's FMI 2.0 binary grew 14-30 kB per cycle, linearly)."""
+    from fmpy import read_model_description
+
+    with zipfile.ZipFile(built_fmus3["WindAtmosphere"]) as zf:
+        zf.extractall(tmp_path)
+    guid = read_model_description(str(built_fmus3["WindAtmosphere"])).guid
+    r = subprocess.run([str(host3), str(tmp_path / "binaries" / "x86_64-linux" / "WindAtmosphere.so"), guid,
+                        str(tmp_path / "resources") + "/"], input="cycles 1000 300\n", capture_output=True,
+                       text=True, env=c_host.clean_env(), timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    per_cycle = float(r.stdout.split("bytes_per_cycle")[1].split()[0])
+    assert per_cycle < 2048, r.stdout[-500:]

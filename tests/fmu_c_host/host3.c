@@ -2,7 +2,10 @@
  * host3.c - a minimal FMI 3.0 co-simulation host in C, as C/C++ tools are: it dlopens an FMU's
  * binary, links no libpython and prepares no Python environment.
  *
- *   host3 LIBRARY INSTANTIATION_TOKEN RESOURCE_PATH < SCRIPT
+ *   host3 LIBRARY INSTANTIATION_TOKEN RESOURCE_PATH [thread] < SCRIPT
+ *
+ * With "thread" the script runs on a worker thread the host starts (as libcosim steps each
+ * unit on a C++ worker thread), not on the main thread.
  *
  * SCRIPT, one command a line (value references and values as numbers):
  *   instantiate NAME             fmi3InstantiateCoSimulation (prints "instance null" on NULL)
@@ -18,11 +21,15 @@
  *   corrupt                      flip a byte of the kept bytes
  *   reset | terminate | free
  *   tstate                       the id of this thread's Python thread state ("tstate ID")
+ *   cycles N WARMUP              N instantiate / initialize / step / terminate / free cycles
+ *                                after WARMUP ones; prints the resident memory before and after
+ *                                ("rss_kb A B", "bytes_per_cycle X")
  * Every status other than fmi3OK prints "status COMMAND STATUS"; every log message
  * "log STATUS CATEGORY MESSAGE".
  */
 #define _GNU_SOURCE
 #include <dlfcn.h>
+#include <pthread.h>
 #include <stdbool.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -64,11 +71,29 @@ static long long python_thread_state_id(void) {
     return v;
 }
 
+static long rss_kb(void) {
+    FILE *f = fopen("/proc/self/status", "r");
+    char line[256];
+    long kb = -1;
+    while (f && fgets(line, sizeof line, f))
+        if (strncmp(line, "VmRSS:", 6) == 0) kb = strtol(line + 6, NULL, 10);
+    if (f) fclose(f);
+    return kb;
+}
+
 #define CHECK(cmd, call) do { fmi3Status s_ = (call); if (s_ != 0) printf("status %s %d\n", cmd, s_); } while (0)
 
+static char **args;
+static int script(void);
+
+static void *worker(void *rc) {
+    *(int *)rc = script();
+    return NULL;
+}
+
 int main(int argc, char **argv) {
-    if (argc != 4) {
-        fprintf(stderr, "usage: host3 LIBRARY TOKEN RESOURCE_PATH < SCRIPT\n");
+    if (argc != 4 && !(argc == 5 && strcmp(argv[4], "thread") == 0)) {
+        fprintf(stderr, "usage: host3 LIBRARY TOKEN RESOURCE_PATH [thread] < SCRIPT\n");
         return 2;
     }
     lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
@@ -76,6 +101,19 @@ int main(int argc, char **argv) {
         fprintf(stderr, "dlopen: %s\n", dlerror());
         return 3;
     }
+    args = argv;
+    if (argc == 4) return script();
+    pthread_t t;
+    int rc = 1;
+    if (pthread_create(&t, NULL, worker, &rc) != 0 || pthread_join(t, NULL) != 0) {
+        fprintf(stderr, "pthread: failed\n");
+        return 3;
+    }
+    return rc;
+}
+
+static int script(void) {
+    char **argv = args;
     fmi3Instance (*instantiate)(const char *, const char *, const char *, bool, bool, bool, bool,
                                 const fmi3ValueReference *, size_t, void *, Logger, void *) =
         sym("fmi3InstantiateCoSimulation");
@@ -184,6 +222,26 @@ int main(int argc, char **argv) {
             c = NULL;
         } else if (strcmp(cmd, "tstate") == 0) {
             printf("tstate %lld\n", python_thread_state_id());
+        } else if (strcmp(cmd, "cycles") == 0) {
+            long n = 0, warmup = 0, before = 0;
+            sscanf(rest, "%ld %ld", &n, &warmup);
+            for (long k = 0; k < n + warmup; k++) {
+                if (k == warmup) before = rss_kb();
+                bool event, term, early;
+                double last;
+                fmi3Instance x = instantiate("cycle", argv[2], argv[3], false, false, false, false, NULL, 0,
+                                             NULL, logger, NULL);
+                if (x == NULL || enter_init(x, false, 0.0, 0.0, false, 0.0) != 0 || exit_init(x) != 0
+                        || do_step(x, 0.0, 0.01, true, &event, &term, &early, &last) != 0) {
+                    printf("cycle %ld failed\n", k);
+                    return 4;
+                }
+                terminate(x);
+                free_instance(x);
+            }
+            long after = rss_kb();
+            printf("rss_kb %ld %ld\n", before, after);
+            printf("bytes_per_cycle %.1f\n", 1024.0 * (double)(after - before) / (double)(n ? n : 1));
         } else {
             fprintf(stderr, "unknown command %s\n", cmd);
             return 2;

@@ -1,7 +1,8 @@
 """Build hook: compile what is compiled, from one source each, when a C compiler is there.
 
 * the model core `models/eq4.py` and the other per-step modules listed in `models/compiled.py`,
-  by Cython (an optional speed-up of the same Python source);
+  by Cython (an optional speed-up of the same Python source), and the master's FMI calls from C
+  (`orchestration/fmi_calls.pyx`, an optional speed-up of its ctypes calls);
 * the FMUs' own FMI binary `fmus/native/fmi2_python.c` (fmus/native_build.py), which the FMU
   build copies into every FMU: it lets C/C++ hosts load the FMUs with no Python environment
   prepared.
@@ -138,11 +139,18 @@ if not PURE:
                                         optional=True,
                                         # no debug info: the binaries travel inside every FMU
                                         extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
+        for name in compiled.ORCHESTRATION_PYX:
+            source = HERE / "orchestration" / f"{name}.pyx"
+            source.with_suffix(compiled.STAMP_SUFFIX).write_text(compiled.source_digest(source) + "\n",
+                                                                 encoding="ascii")
+            extensions.append(Extension(f"{compiled.COMPILED_AS['orchestration']}.{name}",
+                                        [f"orchestration/{name}.pyx"], optional=True,
+                                        extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
         # eq4 is written for the compiler (its annotations are C types); every other module is
         # compiled as the Python it is: its annotations stay documentation, so that values are
         # checked by the code's own messages and never converted or refused by the compiler
-        typed = [e for e in extensions if e.name.endswith(".eq4")]
-        plain = [e for e in extensions if not e.name.endswith(".eq4")]
+        typed = [e for e in extensions if e.name.endswith(".eq4") or e.sources[0].endswith(".pyx")]
+        plain = [e for e in extensions if e not in typed]
         generated = (cythonize(typed, build_dir="build/cython", quiet=True,
                                compiler_directives={"language_level": 3})
                      + cythonize(plain, build_dir="build/cython", quiet=True,

@@ -34,6 +34,9 @@ MODELS = ("eq4", "errors", "numerics", "atmosphere", "turbulence", "wind", "inte
           "parawing_component", "parawing_control")
 # the master's stepping loop (orchestration package)
 ORCHESTRATION = ("master",)
+# written for the compiler only (a .pyx, no Python source): the master's FMI calls from C; the
+# master uses it only while it is current, else its ctypes calls
+ORCHESTRATION_PYX = ("fmi_calls",)
 
 STAMP_SUFFIX = ".compiled-from"
 # the packages the binaries are compiled as (setup.py)

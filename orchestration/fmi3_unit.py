@@ -18,7 +18,7 @@ signal as a float, so the conversion happens here, at the edge:
 
 from __future__ import annotations
 
-from .master import CoSimError, FMUUnit
+from .master import CoSimError, FMUUnit, _address, fmi_calls
 
 _FMI3_STATUS = {0: "fmi3OK", 1: "fmi3Warning", 2: "fmi3Discard", 3: "fmi3Error", 4: "fmi3Fatal"}
 
@@ -113,9 +113,35 @@ class FMU3Unit(FMUUnit):
         self._in_buf = (fmi3Float64 * len(floats))()
         self._c_n_in = ctypes.c_size_t(len(floats))
         self._out_reader = self._reader(self.outputs)
+        calls = fmi_calls()
+        self._calls = None
+        if calls is not None:
+            # the Float64 calls and the step from C (master.FMUUnit.bind); inputs of other types
+            # and outputs of several types keep the methods below
+            c = self._calls = calls.FmiCalls(3, self._comp.value, _address(ctypes, self._set_real),
+                                             _address(ctypes, self._get_real), _address(ctypes, self._do_step),
+                                             list(self._in_vr), self._float_vrs(self.outputs) or [], self._check,
+                                             self._terminated)
+            self.do_step = c.do_step
+            if not self._typed_inputs:
+                self.set_inputs = c.set_inputs
+            if self._float_vrs(self.outputs) is not None:
+                self.get_outputs = c.get_outputs
+
+    def _float_vrs(self, names):
+        """The value references of `names` if all are Float64, else None."""
+        vs = [self._vr(n) for n in names]
+        return [v.valueReference for v in vs] if all(v.type == "Float64" for v in vs) else None
+
+    def _terminated(self):
+        raise CoSimError("fmi3DoStep asked to terminate the simulation", self.instance)
 
     def bind_fast(self, names):
         self._fast_reader = self._reader(list(names))
+        vrs = self._float_vrs(list(names))
+        if self._calls is not None and vrs is not None:
+            self._calls.bind_fast(vrs)
+            self.get_fast = self._calls.get_fast
 
     def get_fast(self):
         return self._read(self._fast_reader)
@@ -175,4 +201,4 @@ class FMU3Unit(FMUUnit):
         if status > 1:
             self._check("fmi3DoStep", status)
         if self._step_out[1].value:
-            raise CoSimError("fmi3DoStep asked to terminate the simulation", self.instance)
+            self._terminated()

@@ -45,6 +45,31 @@ from .runspec import Problem, RunSpec, RunSpecError, component_classes, schedule
 # vehicle (orchestration/linear.py, `Analysis.largest_h`; README, Linear analysis) keeps both
 # loops within 10 % of their design, by coupling [s]. A closed-loop run above it is warned of.
 STEP_LIMIT = {"gauss-seidel": 0.066, "jacobi": 0.050}
+# orchestration.fmi_calls (the per-step FMI calls from C) where it is compiled and current, else
+# None: the ctypes calls (resolved once, on first use)
+_FMI_CALLS: list = []
+
+
+def fmi_calls():
+    """The compiled per-step FMI calls (orchestration/fmi_calls.pyx), or None where they are not
+    compiled or older than their source: the units then call through ctypes, to the same effect."""
+    if not _FMI_CALLS:
+        from ..models import compiled
+        try:
+            from . import fmi_calls as mod
+        except ImportError:
+            mod = None
+        source = Path(__file__).with_name("fmi_calls.pyx")
+        if mod is not None and not compiled.is_current(source):
+            mod = None
+        _FMI_CALLS.append(mod)
+    return _FMI_CALLS[0]
+
+
+def _address(ctypes, function) -> int:
+    return ctypes.cast(function, ctypes.c_void_p).value
+
+
 _FMI_STATUS = {0: "fmi2OK", 1: "fmi2Warning", 2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal", 5: "fmi2Pending"}
 
 
@@ -215,12 +240,22 @@ class FMUUnit:
         self._out_vr = (fmi2ValueReference * len(outputs))(*[self._vr(n).valueReference for n in outputs])
         self._out_buf = (fmi2Real * len(outputs))()
         self._c_n_in, self._c_n_out = ctypes.c_size_t(len(inputs)), ctypes.c_size_t(len(outputs))
+        calls = fmi_calls()
+        if calls is not None:
+            # the same calls from C: they take the place of the ctypes methods below
+            c = self._calls = calls.FmiCalls(2, self._comp.value, _address(ctypes, self._set_real),
+                                             _address(ctypes, self._get_real), _address(ctypes, self._do_step),
+                                             list(self._in_vr), list(self._out_vr), self._check)
+            self.set_inputs, self.do_step, self.get_outputs = c.set_inputs, c.do_step, c.get_outputs
 
     def bind_fast(self, names):
         ctypes, fmi2Real, fmi2ValueReference = self._ct
         self._fast_vr = (fmi2ValueReference * len(names))(*[self._vr(n).valueReference for n in names])
         self._fast_buf = (fmi2Real * len(names))()
         self._c_n_fast = ctypes.c_size_t(len(names))
+        if getattr(self, "_calls", None) is not None:
+            self._calls.bind_fast(list(self._fast_vr))
+            self.get_fast = self._calls.get_fast
 
     def get_fast(self):
         status = self._get_real(self._comp, self._fast_vr, self._c_n_fast, self._fast_buf)

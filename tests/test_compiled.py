@@ -126,3 +126,54 @@ def test_the_typed_guidance_geometry_is_its_python_source_bit_for_bit():
                         ("line_following_course", (n, e, pn, pe, course, 1 / 40, 1.05)),
                         ("log_shear_mean_factor", (h_from, h_to, z0))):
             assert getattr(guidance, f)(*args) == getattr(plain, f)(*args), (f, args)
+
+
+ORCHESTRATION_DIR = MODELS_DIR.parent / "orchestration"
+
+
+def test_the_masters_fmi_calls_from_c_are_in_use_where_a_compiler_was_there():
+    from parafoil_cosim.orchestration import master
+    if PURE:
+        pytest.skip("PARAFOIL_COSIM_PURE_PYTHON=1: nothing is compiled")
+    if not BUILT and native_build.compiler_command() is None:
+        pytest.skip("no C compiler here")
+    for name in compiled.ORCHESTRATION_PYX:
+        source = ORCHESTRATION_DIR / f"{name}.pyx"
+        assert compiled.binary_of(source) is not None and compiled.is_current(source), name
+    assert master.fmi_calls() is not None
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_fmi_calls_from_c_give_the_flight_ctypes_gives_and_its_errors(built_fmus, built_fmus3, fmi_version,
+                                                                      monkeypatch):
+    """The master's units call the FMUs from C (orchestration/fmi_calls.pyx) where it is compiled and
+    through ctypes where not: the same flight bit for bit, and the same error, naming the call and
+    its status, when a unit refuses a step."""
+    from parafoil_cosim.orchestration import master
+    from parafoil_cosim.orchestration.runspec import RunSpec
+    from parafoil_cosim.orchestration.scenarios import load_scenario
+    if master.fmi_calls() is None:
+        pytest.skip("the FMI calls from C are not compiled here")
+    folder = str(next(iter((built_fmus if fmi_version == 2 else built_fmus3).values())).parent)
+    spec = load_scenario("heading-tracking").with_overrides(fmus=folder, stop=20, fmi_version=fmi_version)
+    # a glide from 5 m: below the ground the wind unit's height input (>= 0) fails the step
+    below = RunSpec(system="default", parameters={"controller": {"mode": 0}, "parafoil": {"h0": 5.0}},
+                    stop_time=3.0, step=0.01, fmus=folder, fmi_version=fmi_version)
+    flights, errors = [], []
+    for calls in (master.fmi_calls(), None):
+        monkeypatch.setattr(master, "_FMI_CALLS", [calls])
+        sim = master.CoSimulation(spec, progress=False)
+        sim.load()
+        sim.instantiate()
+        assert all((type(getattr(u, "_calls", None)).__name__ == "FmiCalls") == (calls is not None)
+                   for u in sim.units.values())
+        sim.abort()
+        r = master.run(spec, progress=False)
+        flights.append((r.columns, r.time, r.data))
+        with pytest.raises(master.CoSimError) as info:
+            master.run(below, progress=False)
+        errors.append(str(info.value))
+    (cols_c, t_c, y_c), (cols_p, t_p, y_p) = flights
+    assert cols_c == cols_p and (t_c == t_p).all() and (y_c == y_p).all()
+    assert errors[0] == errors[1], errors
+    assert f"fmi{fmi_version}DoStep returned fmi{fmi_version}Discard" in errors[0], errors[0]

@@ -1,0 +1,125 @@
+# cython: language_level=3, boundscheck=False, wraparound=False
+"""The master's per-step FMI calls made from C: fmi2SetReal / fmi2GetReal / fmi2DoStep (and
+fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep) through the function pointers of the library
+fmpy loaded, with the value references and the buffers in C arrays built once.
+
+An optional speed-up of `master.FMUUnit`'s ctypes calls (ctypes converts its arguments and
+goes through libffi on every call): the same calls with the same arguments, so the same
+results. Compiled at install where a C compiler is; without it, or where this binary is older
+than this file (`models.compiled.is_current`), the master makes the calls through ctypes.
+
+The calls hold the GIL. The FMI functions are called from the thread that runs the master, as
+through ctypes; an FMU that runs Python (ours, pythonfmu's) takes the GIL with
+PyGILState_Ensure, which a thread that holds it passes at once.
+"""
+
+from libc.stdlib cimport free, malloc
+from libc.stdint cimport uintptr_t
+
+ctypedef int (*fmi2_set_real_t)(void *, const unsigned int *, size_t, const double *) noexcept
+ctypedef int (*fmi2_get_real_t)(void *, const unsigned int *, size_t, double *) noexcept
+ctypedef int (*fmi2_do_step_t)(void *, double, double, int) noexcept
+ctypedef int (*fmi3_set_float64_t)(void *, const unsigned int *, size_t, const double *, size_t) noexcept
+ctypedef int (*fmi3_get_float64_t)(void *, const unsigned int *, size_t, double *, size_t) noexcept
+# fmi3Boolean is C's bool, one byte
+ctypedef int (*fmi3_do_step_t)(void *, double, double, unsigned char, unsigned char *, unsigned char *,
+                              unsigned char *, double *) noexcept
+
+
+cdef class _Refs:
+    """Value references and a buffer of doubles for them."""
+    cdef unsigned int *vr
+    cdef double *buf
+    cdef size_t n
+
+    def __cinit__(self, vrs):
+        cdef size_t i
+        self.n = len(vrs)
+        self.vr = <unsigned int *>malloc((self.n or 1) * sizeof(unsigned int))
+        self.buf = <double *>malloc((self.n or 1) * sizeof(double))
+        if self.vr == NULL or self.buf == NULL:
+            raise MemoryError()
+        for i in range(self.n):
+            self.vr[i] = <unsigned int>vrs[i]
+
+    def __dealloc__(self):
+        free(self.vr)
+        free(self.buf)
+
+
+cdef class FmiCalls:
+    """One FMU instance's batched calls: set_inputs(values), do_step(t, h), get_outputs(),
+    get_fast(); a status above fmi2Warning / fmi3Warning calls on_error(function name, status),
+    which raises, and an fmi3DoStep that asks to terminate calls on_terminate()."""
+    cdef void *comp
+    cdef int fmi3
+    cdef void *set_fn
+    cdef void *get_fn
+    cdef void *step_fn
+    cdef _Refs inputs
+    cdef _Refs outputs
+    cdef _Refs fast
+    cdef object on_error
+    cdef object on_terminate
+    cdef unsigned char event, terminate, early
+    cdef double last
+
+    def __cinit__(self, int fmi_version, uintptr_t component, uintptr_t set_fn, uintptr_t get_fn,
+                  uintptr_t step_fn, inputs, outputs, on_error, on_terminate=None):
+        if fmi_version not in (2, 3):
+            raise ValueError(f"fmi_version = {fmi_version!r}; expected 2 or 3")
+        if not (component and set_fn and get_fn and step_fn):
+            raise ValueError("a null component or function pointer")
+        self.fmi3 = fmi_version == 3
+        self.comp = <void *>component
+        self.set_fn, self.get_fn, self.step_fn = <void *>set_fn, <void *>get_fn, <void *>step_fn
+        self.inputs, self.outputs, self.fast = _Refs(inputs), _Refs(outputs), _Refs(())
+        self.on_error, self.on_terminate = on_error, on_terminate
+
+    def bind_fast(self, vrs):
+        self.fast = _Refs(vrs)
+
+    def set_inputs(self, values):
+        cdef _Refs r = self.inputs
+        cdef size_t i
+        cdef int s
+        if <size_t>len(values) != r.n:
+            raise ValueError(f"{len(values)} values for {r.n} inputs")
+        for i in range(r.n):
+            r.buf[i] = values[i]
+        if self.fmi3:
+            s = (<fmi3_set_float64_t>self.set_fn)(self.comp, r.vr, r.n, r.buf, r.n)
+        else:
+            s = (<fmi2_set_real_t>self.set_fn)(self.comp, r.vr, r.n, r.buf)
+        if s > 1:
+            self.on_error("fmi3SetFloat64" if self.fmi3 else "fmi2SetReal", s)
+
+    def do_step(self, double t, double h):
+        cdef int s
+        if self.fmi3:
+            self.terminate = 0
+            s = (<fmi3_do_step_t>self.step_fn)(self.comp, t, h, 1, &self.event, &self.terminate,
+                                               &self.early, &self.last)
+        else:
+            s = (<fmi2_do_step_t>self.step_fn)(self.comp, t, h, 1)
+        if s > 1:
+            self.on_error("fmi3DoStep" if self.fmi3 else "fmi2DoStep", s)
+        if self.terminate and self.on_terminate is not None:
+            self.on_terminate()
+
+    cdef list _get(self, _Refs r):
+        cdef size_t i
+        cdef int s
+        if self.fmi3:
+            s = (<fmi3_get_float64_t>self.get_fn)(self.comp, r.vr, r.n, r.buf, r.n)
+        else:
+            s = (<fmi2_get_real_t>self.get_fn)(self.comp, r.vr, r.n, r.buf)
+        if s > 1:
+            self.on_error("fmi3GetFloat64" if self.fmi3 else "fmi2GetReal", s)
+        return [r.buf[i] for i in range(r.n)]
+
+    def get_outputs(self):
+        return self._get(self.outputs)
+
+    def get_fast(self):
+        return self._get(self.fast)

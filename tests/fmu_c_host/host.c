@@ -35,7 +35,7 @@
  *   tstate                                        check each calling thread keeps one Python
  *                                                 thread state ("tstate UNIT FIRST LAST")
  */
-#define _GNU_SOURCE
+#include "host_common.h"
 #include <dlfcn.h>
 #include <pthread.h>
 #include <stdarg.h>
@@ -136,19 +136,6 @@ static double now(void) {
     struct timespec t;
     clock_gettime(CLOCK_MONOTONIC, &t);
     return t.tv_sec + 1e-9 * t.tv_nsec;
-}
-
-/* The Python thread state this thread gets (libpython is global once the FMU started it). */
-static long long python_thread_state_id(void) {
-    int (*ensure)(void) = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
-    void (*release)(int) = dlsym(RTLD_DEFAULT, "PyGILState_Release");
-    void *(*get)(void) = dlsym(RTLD_DEFAULT, "PyThreadState_Get");
-    unsigned long long (*id)(void *) = dlsym(RTLD_DEFAULT, "PyThreadState_GetID");
-    if (!ensure || !release || !get || !id) return -1;
-    int g = ensure();
-    long long v = (long long)id(get());
-    release(g);
-    return v;
 }
 
 /* ------------------------------------------------------------------ run ------------- */
@@ -533,16 +520,6 @@ static int cmd_instantiate(int argc, char **argv) {
     api.free_instance(c);
     printf("done\n");
     return 0;
-}
-
-static long rss_kb(void) {
-    FILE *f = fopen("/proc/self/status", "r");
-    char line[256];
-    long kb = -1;
-    while (f && fgets(line, sizeof line, f))
-        if (strncmp(line, "VmRSS:", 6) == 0) kb = strtol(line + 6, NULL, 10);
-    if (f) fclose(f);
-    return kb;
 }
 
 static int cmd_cycles(int argc, char **argv) {

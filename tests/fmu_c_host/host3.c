@@ -27,7 +27,7 @@
  * Every status other than fmi3OK prints "status COMMAND STATUS"; every log message
  * "log STATUS CATEGORY MESSAGE".
  */
-#define _GNU_SOURCE
+#include "host_common.h"
 #include <dlfcn.h>
 #include <pthread.h>
 #include <stdbool.h>
@@ -57,28 +57,6 @@ static void *sym(const char *name) {
         exit(3);
     }
     return f;
-}
-
-static long long python_thread_state_id(void) {
-    int (*ensure)(void) = dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
-    void (*release)(int) = dlsym(RTLD_DEFAULT, "PyGILState_Release");
-    void *(*get)(void) = dlsym(RTLD_DEFAULT, "PyThreadState_Get");
-    unsigned long long (*id)(void *) = dlsym(RTLD_DEFAULT, "PyThreadState_GetID");
-    if (!ensure || !release || !get || !id) return -1;
-    int g = ensure();
-    long long v = (long long)id(get());
-    release(g);
-    return v;
-}
-
-static long rss_kb(void) {
-    FILE *f = fopen("/proc/self/status", "r");
-    char line[256];
-    long kb = -1;
-    while (f && fgets(line, sizeof line, f))
-        if (strncmp(line, "VmRSS:", 6) == 0) kb = strtol(line + 6, NULL, 10);
-    if (f) fclose(f);
-    return kb;
 }
 
 #define CHECK(cmd, call) do { fmi3Status s_ = (call); if (s_ != 0) printf("status %s %d\n", cmd, s_); } while (0)

@@ -291,6 +291,52 @@ MODEL_WIND_SD = 1.0         # m/s
 _STREAMS = ("gnss", "baro", "canopy_ahrs", "payload_ahrs", "canopy_gyro", "payload_gyro", "wind")
 
 
+class _NormalStream:
+    """The standard normal numbers of one PCG64 generator, drawn from it a block at a time (one
+    numpy call a block instead of one a use). `Generator.standard_normal` gives the same numbers
+    however the draws are split, so `take(n)` returns what drawing n at each use would; `state`
+    is the generator's state after the numbers taken so far, as if none had been drawn ahead."""
+
+    BLOCK = 256
+
+    def __init__(self, generator):
+        self.gen = generator
+        self.start = generator.bit_generator.state      # the generator's state at buf[0]
+        self.buf: list = []
+        self.pos = 0
+
+    def take(self, n: int) -> list:
+        i = self.pos
+        if i + n > len(self.buf):
+            self._sync()
+            self.buf = self.gen.standard_normal(max(n, self.BLOCK)).tolist()
+            i = 0
+        self.pos = i + n
+        return self.buf[i:i + n]
+
+    def _at_taken(self) -> None:
+        """Put the generator where the numbers taken so far leave it."""
+        if self.pos < len(self.buf):        # numbers drawn ahead: draw again only those taken
+            self.gen.bit_generator.state = self.start
+            if self.pos:
+                self.gen.standard_normal(self.pos)
+
+    def _sync(self) -> None:
+        self._at_taken()
+        self.start = self.gen.bit_generator.state
+        self.buf, self.pos = [], 0
+
+    @property
+    def state(self) -> dict:
+        if self.pos == len(self.buf):
+            return self.gen.bit_generator.state
+        ahead = self.gen.bit_generator.state
+        self._at_taken()
+        taken = self.gen.bit_generator.state
+        self.gen.bit_generator.state = ahead
+        return taken
+
+
 class SensorUnit:
     """The sensors and the wind estimator of one flight (module docstring).
 
@@ -329,10 +375,11 @@ class SensorUnit:
     def _start_streams(self):
         import numpy as np
         children = np.random.SeedSequence(self.seed).spawn(len(_STREAMS))
-        self._rng = {name: np.random.Generator(np.random.PCG64(c)) for name, c in zip(_STREAMS, children)}
+        self._rng = {name: _NormalStream(np.random.Generator(np.random.PCG64(c)))
+                     for name, c in zip(_STREAMS, children)}
 
     def _normal(self, stream: str, n: int) -> list:
-        return self._rng[stream].standard_normal(n).tolist()
+        return self._rng[stream].take(n)
 
     def _reset(self):
         c = self.config
@@ -512,7 +559,7 @@ class SensorUnit:
         """Everything that evolves, as plain JSON-serialisable values."""
         if self.ideal:
             return {"ideal": True}
-        return {"rng": {k: g.bit_generator.state for k, g in self._rng.items()},
+        return {"rng": {k: g.state for k, g in self._rng.items()},
                 "bias": dict(self.bias), "gyro_bias": list(self.gyro_bias),
                 "airspeed_factor": self.airspeed_factor, "forecast_wind": list(self.forecast_wind),
                 "fix": None if self.fix is None else list(self.fix),
@@ -575,7 +622,7 @@ class SensorUnit:
         for k, s in rng.items():
             bg = np.random.PCG64()
             bg.state = s
-            gens[k] = np.random.Generator(bg)
+            gens[k] = _NormalStream(np.random.Generator(bg))
         self._rng, self.bias, self.gyro_bias = gens, bias, gyro_bias
         self.airspeed_factor, self.forecast_wind, self.fix = factor, forecast, fix
         self.pending, self.next_fix, self.time = pending, next_fix, time

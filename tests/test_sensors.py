@@ -401,3 +401,24 @@ def test_a_payload_mounted_ahrs_reports_the_payloads_attitude_for_the_canopy():
     assert meas[IDX["psi_b"]] == 3.0 and meas[IDX["x_n"]] == x[IDX["x_n"]]
     with pytest.raises(ModelInputError, match="ahrs_mount = 'riser'"):
         sn.SensorUnit(sn.SUITES["ideal"], ahrs_mount="riser")
+
+
+def test_a_stream_drawn_ahead_gives_the_numbers_and_state_of_drawing_each_use_in_turn():
+    """The sensors draw their noise a block at a time: the numbers, and the state a saved FMU
+    carries, are those of a generator that draws each use's count when it is used (numpy's
+    Generator, directly), across blocks, saves and restores."""
+    import numpy as np
+    from parafoil_cosim.models.sensors import _NormalStream
+
+    counts = np.random.default_rng(7).integers(1, 7, size=300).tolist()
+    plain = np.random.Generator(np.random.PCG64(123))
+    stream = _NormalStream(np.random.Generator(np.random.PCG64(123)))
+    for k, n in enumerate(counts):
+        assert stream.take(n) == plain.standard_normal(n).tolist()
+        if k % 37 == 0:
+            assert stream.state == plain.bit_generator.state
+        if k == 150:                                  # a restore mid-block, as set_state does
+            bg = np.random.PCG64()
+            bg.state = stream.state
+            stream = _NormalStream(np.random.Generator(bg))
+    assert stream.state == plain.bit_generator.state

@@ -125,13 +125,21 @@ class FMU3Unit(FMUUnit):
             self.do_step = c.do_step
             if not self._typed_inputs:
                 self.set_inputs = c.set_inputs
-            if self._float_vrs(self.outputs) is not None:
-                self.get_outputs = c.get_outputs
+            self.get_outputs = c.get_outputs if self._float_vrs(self.outputs) is not None else \
+                self._c_reader(calls, self._out_reader)
 
     def _float_vrs(self, names):
         """The value references of `names` if all are Float64, else None."""
         vs = [self._vr(n) for n in names]
         return [v.valueReference for v in vs] if all(v.type == "Float64" for v in vs) else None
+
+    def _c_reader(self, calls, reader):
+        """`_read` of outputs of several types from C (fmi_calls.Fmi3Reader): its read method."""
+        ctypes = self._ct[0]
+        n, groups = reader
+        return calls.Fmi3Reader(self._comp.value, n, [(call, _address(ctypes, fn), list(vr), list(pos))
+                                                      for fn, call, vr, _c_n, _buf, pos in groups],
+                                self._check).read
 
     def _terminated(self):
         raise CoSimError("fmi3DoStep asked to terminate the simulation", self.instance)
@@ -139,9 +147,12 @@ class FMU3Unit(FMUUnit):
     def bind_fast(self, names):
         self._fast_reader = self._reader(list(names))
         vrs = self._float_vrs(list(names))
-        if self._calls is not None and vrs is not None:
-            self._calls.bind_fast(vrs)
-            self.get_fast = self._calls.get_fast
+        if self._calls is not None:
+            if vrs is not None:
+                self._calls.bind_fast(vrs)
+                self.get_fast = self._calls.get_fast
+            else:
+                self.get_fast = self._c_reader(fmi_calls(), self._fast_reader)
 
     def get_fast(self):
         return self._read(self._fast_reader)

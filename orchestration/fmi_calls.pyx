@@ -13,14 +13,17 @@ through ctypes; an FMU that runs Python (ours, pythonfmu's) takes the GIL with
 PyGILState_Ensure, which a thread that holds it passes at once.
 """
 
-from libc.stdlib cimport free, malloc
-from libc.stdint cimport uintptr_t
+from libc.stdlib cimport calloc, free, malloc
+from libc.stdint cimport int32_t, int64_t, uintptr_t
 
 ctypedef int (*fmi2_set_real_t)(void *, const unsigned int *, size_t, const double *) noexcept
 ctypedef int (*fmi2_get_real_t)(void *, const unsigned int *, size_t, double *) noexcept
 ctypedef int (*fmi2_do_step_t)(void *, double, double, int) noexcept
 ctypedef int (*fmi3_set_float64_t)(void *, const unsigned int *, size_t, const double *, size_t) noexcept
 ctypedef int (*fmi3_get_float64_t)(void *, const unsigned int *, size_t, double *, size_t) noexcept
+ctypedef int (*fmi3_get_boolean_t)(void *, const unsigned int *, size_t, unsigned char *, size_t) noexcept
+ctypedef int (*fmi3_get_int32_t)(void *, const unsigned int *, size_t, int32_t *, size_t) noexcept
+ctypedef int (*fmi3_get_int64_t)(void *, const unsigned int *, size_t, int64_t *, size_t) noexcept
 # fmi3Boolean is C's bool, one byte
 ctypedef int (*fmi3_do_step_t)(void *, double, double, unsigned char, unsigned char *, unsigned char *,
                               unsigned char *, double *) noexcept
@@ -123,3 +126,91 @@ cdef class FmiCalls:
 
     def get_fast(self):
         return self._get(self.fast)
+
+
+# the FMI 3.0 types an output can have, for Fmi3Reader (an Enumeration is read as Int64)
+_KINDS = {"fmi3GetFloat64": 0, "fmi3GetBoolean": 1, "fmi3GetInt32": 2, "fmi3GetInt64": 3}
+
+cdef struct _Group:
+    int kind
+    void *fn
+    unsigned int *vr
+    Py_ssize_t *pos
+    void *buf
+    size_t n
+
+
+cdef class Fmi3Reader:
+    """Outputs of several FMI 3.0 types read as floats, one call per type (what an FMI 3.0 get
+    takes), in the order of `names`: groups [(function name, function pointer, value references,
+    positions in the result)]; True = 1.0, an Int32 or an Enumeration's item number as it is."""
+    cdef void *comp
+    cdef _Group *groups
+    cdef Py_ssize_t n_groups, n_total
+    cdef object on_error
+    cdef list names
+
+    def __cinit__(self, uintptr_t component, Py_ssize_t n_total, groups, on_error):
+        cdef Py_ssize_t g, i, n
+        if not component:
+            raise ValueError("a null component pointer")
+        self.comp = <void *>component
+        self.n_total, self.on_error, self.names = n_total, on_error, []
+        self.n_groups = len(groups)
+        self.groups = <_Group *>calloc(self.n_groups or 1, sizeof(_Group))
+        if self.groups == NULL:
+            raise MemoryError()
+        for g, (name, fn, vrs, positions) in enumerate(groups):
+            n = len(vrs)
+            if name not in _KINDS or not fn or len(positions) != n:
+                raise ValueError(f"group {name!r}: expected one of {sorted(_KINDS)} with a function and "
+                                 f"a position per value reference")
+            self.names.append(name)
+            self.groups[g].kind, self.groups[g].fn, self.groups[g].n = _KINDS[name], <void *><uintptr_t>fn, n
+            self.groups[g].vr = <unsigned int *>malloc((n or 1) * sizeof(unsigned int))
+            self.groups[g].pos = <Py_ssize_t *>malloc((n or 1) * sizeof(Py_ssize_t))
+            self.groups[g].buf = malloc((n or 1) * 8)
+            if self.groups[g].vr == NULL or self.groups[g].pos == NULL or self.groups[g].buf == NULL:
+                raise MemoryError()
+            for i in range(n):
+                if not 0 <= positions[i] < n_total:
+                    raise ValueError(f"position {positions[i]} outside the {n_total} outputs")
+                self.groups[g].vr[i] = <unsigned int>vrs[i]
+                self.groups[g].pos[i] = positions[i]
+
+    def __dealloc__(self):
+        cdef Py_ssize_t g
+        if self.groups != NULL:
+            for g in range(self.n_groups):
+                free(self.groups[g].vr)
+                free(self.groups[g].pos)
+                free(self.groups[g].buf)
+            free(self.groups)
+
+    def read(self):
+        cdef Py_ssize_t g, i
+        cdef _Group *G
+        cdef int s
+        cdef list out = [0.0] * self.n_total
+        for g in range(self.n_groups):
+            G = &self.groups[g]
+            if G.kind == 0:
+                s = (<fmi3_get_float64_t>G.fn)(self.comp, G.vr, G.n, <double *>G.buf, G.n)
+            elif G.kind == 1:
+                s = (<fmi3_get_boolean_t>G.fn)(self.comp, G.vr, G.n, <unsigned char *>G.buf, G.n)
+            elif G.kind == 2:
+                s = (<fmi3_get_int32_t>G.fn)(self.comp, G.vr, G.n, <int32_t *>G.buf, G.n)
+            else:
+                s = (<fmi3_get_int64_t>G.fn)(self.comp, G.vr, G.n, <int64_t *>G.buf, G.n)
+            if s > 1:
+                self.on_error(self.names[g], s)
+            for i in range(<Py_ssize_t>G.n):
+                if G.kind == 0:
+                    out[G.pos[i]] = (<double *>G.buf)[i]
+                elif G.kind == 1:
+                    out[G.pos[i]] = 1.0 if (<unsigned char *>G.buf)[i] else 0.0
+                elif G.kind == 2:
+                    out[G.pos[i]] = <double>(<int32_t *>G.buf)[i]
+                else:
+                    out[G.pos[i]] = <double>(<int64_t *>G.buf)[i]
+        return out

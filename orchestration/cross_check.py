@@ -21,7 +21,8 @@ event at the table's first row fmpy would not see, hence the row before), and it
 initialization and after each step are the reference. The unit's own parameters stay at the
 FMU's start values, since the layout carries no parameter file; the other units keep the
 scenario's. An importer that steps the FMU alone with the inputs of `_in.csv` at StepSize
-computes the reference (fmpy does to the last bit: tests/test_cross_check.py).
+computes the reference, to rounding (fmpy's steps are t_(k+1) - t_k, a few ulps from the master's
+h: tests/test_fmi3.py).
 """
 
 from __future__ import annotations

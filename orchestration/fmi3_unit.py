@@ -1,8 +1,8 @@
 """The master's unit for an FMI 3.0 FMU (`--fmi-version 3`), beside master.FMUUnit for FMI 2.0.
 
 The same stepping as FMUUnit: one batched fmi3SetFloat64 of the unit's connected inputs, one
-fmi3DoStep and one batched fmi3GetFloat64 of its outputs per step, through ctypes handles built
-once. FMI 3.0 carries some variables as other types than Float64 (modelDescription.xml of the
+fmi3DoStep and one batched fmi3GetFloat64 of its outputs per step, made from C where
+`fmi_calls` is compiled, else through ctypes handles built once. FMI 3.0 carries some variables as other types than Float64 (modelDescription.xml of the
 FMI 3.0 builds): Boolean flags, Int32 counts and modes, Enumerations. The master keeps every
 signal as a float, so the conversion happens here, at the edge:
 

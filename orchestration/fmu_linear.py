@@ -592,8 +592,8 @@ def _loop_figures(G, h: float) -> dict:
     from .linear import dcgain, dominant_poles, is_stable, sampled_poles
     poles = sampled_poles(G)
     stable = is_stable(G)
-    return {"poles": [[p.real, p.imag] for p, _ in sorted(poles, key=lambda q: -q[0].real)],
-            "pole_weights": [w for _, w in sorted(poles, key=lambda q: -q[0].real)],
+    by_rate = sorted(poles, key=lambda q: -q[0].real)
+    return {"poles": [[p.real, p.imag] for p, _ in by_rate], "pole_weights": [w for _, w in by_rate],
             "dominant_poles": [[p.real, p.imag] for p in dominant_poles(poles)],
             "dc_gain": dcgain(G) if stable else math.nan, "order": int(G.nstates), "stable": stable}
 

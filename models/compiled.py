@@ -31,7 +31,7 @@ from pathlib import Path
 # the per-step code of every unit: compiled in this package when the build can
 MODELS = ("eq4", "errors", "numerics", "atmosphere", "turbulence", "wind", "integrators", "actuators",
           "controller", "guidance", "sensors", "components", "sensors_component", "parawing",
-          "parawing_component", "parawing_control")
+          "parawing_component", "parawing_control", "landing_site")
 # the master's stepping loop (orchestration package)
 ORCHESTRATION = ("master",)
 # written for the compiler only (a .pyx, no Python source): the master's FMI calls from C; the

@@ -427,6 +427,11 @@ class NDIController:
             raise ModelInputError("b_nominal = 0: the nominal control effectiveness must be non-zero")
         self.b_nominal = b
         self.guidance = guidance
+        # x and the plant's inputs reach the guidance checked: its checked entry point where it
+        # has one (the built-in guidances), else its `update`
+        checked = getattr(guidance, "update_checked", None)
+        self._guidance_update = checked if checked is not None else (
+            lambda x, wn, we, wd, dt: guidance.update(x, (wn, we, wd), dt))
         self._last = (0.0, False, False)
         # disturbance observer: (z, a, d_hat, delta_a) after the last call, or None (restart)
         self._obs: tuple | None = None
@@ -581,7 +586,7 @@ class NDIController:
                 if self.guidance is None:
                     raise ModelInputError("control mode 3 (guidance) needs a guidance object; this "
                                           "controller was built without one")
-                g_out = self.guidance.update(x, u[2:5], dt)
+                g_out = self._guidance_update(x, u[2], u[3], u[4], dt)
                 psi_cmd = g_out.psi_cmd
             psi_cmd = require_finite("psi_cmd", psi_cmd)
             r_cmd, psi_dot_d = heading_law(psi_cmd, x[_I_PSI], x[_I_PHI], x[_I_THETA], x[_I_Q],

@@ -152,6 +152,7 @@ TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
 V_MIN = 0.5          # m/s, floor of the measured horizontal airspeed
 SINK_MIN = 0.1       # m/s, floor of the measured sink rate
+DT_MAX = 1e3         # s, the longest interval an update accepts
 GS_MIN = 0.3         # m/s, floor of a planned ground speed
 UTURN_SHORT_WAY = math.radians(160.0)   # heading changes up to this turn the shorter way
 MIL_TERMINAL_Z0 = 0.15 * 0.3048         # m, roughness length of the MIL-F-8785C terminal-phase shear
@@ -317,6 +318,13 @@ class WaypointGuidance:
         """psi_cmd toward the active waypoint (dt is not used: no filter here)."""
         n, e, _h = _xy(x)
         wn, we, wd = _wind(wind_ned)
+        return self._update(x, n, e, wn, we, wd)
+
+    def update_checked(self, x: list, wn: float, we: float, wd: float, dt: float) -> GuidanceOutput:
+        """`update` on arguments already checked (`LandingGuidance.update_checked`)."""
+        return self._update(x, x[_IN], x[_IE], wn, we, wd)
+
+    def _update(self, x, n, e, wn, we, wd):
         while self.index < len(self.waypoints) - 1:
             tn, te = self.waypoints[self.index]
             if math.hypot(tn - n, te - e) > self.acceptance_radius:
@@ -704,10 +712,20 @@ class LandingGuidance:
     # ---- the law ----------------------------------------------------------------------
     def update(self, x, wind_ned=(0.0, 0.0, 0.0), dt: float = 0.0) -> GuidanceOutput:
         """One guidance evaluation; dt [s] advances the performance filter (0: hold)."""
-        cfg = self.config
         n, e, h = _xy(x)
         wn, we, wd = _wind(wind_ned)
-        dt = require_range("guidance dt", dt, 0.0, 1e3, "s")
+        return self._update(x, n, e, h, wn, we, wd, require_range("guidance dt", dt, 0.0, DT_MAX, "s"))
+
+    def update_checked(self, x: list, wn: float, we: float, wd: float, dt: float) -> GuidanceOutput:
+        """`update` with the state and the wind already checked, positionally: x a list of 18
+        finite floats, the wind's components finite floats (the controller's checked entry
+        point has checked both); dt is checked here."""
+        if not 0.0 <= dt <= DT_MAX:
+            require_range("guidance dt", dt, 0.0, DT_MAX, "s")
+        return self._update(x, x[_IN], x[_IE], x[_IH], wn, we, wd, dt)
+
+    def _update(self, x, n, e, h, wn, we, wd, dt):
+        cfg = self.config
         va, ws = self._performance(x, wn, we, wd, dt)
         tn, te = cfg.target_n, cfg.target_e
         w = math.hypot(wn, we)

@@ -1,7 +1,8 @@
 # cython: language_level=3, boundscheck=False, wraparound=False
 """The master's per-step FMI calls made from C: fmi2SetReal / fmi2GetReal / fmi2DoStep (and
 fmi3SetFloat64 / fmi3GetFloat64 / fmi3DoStep) through the function pointers of the library
-fmpy loaded, with the value references and the buffers in C arrays built once.
+fmpy loaded, with the value references and the buffers in C arrays built once; and the row
+the master records every output instant (`store_row`, for either backend).
 
 An optional speed-up of `master.FMUUnit`'s ctypes calls (ctypes converts its arguments and
 goes through libffi on every call): the same calls with the same arguments, so the same
@@ -214,3 +215,17 @@ cdef class Fmi3Reader:
                 else:
                     out[G.pos[i]] = <double>(<int64_t *>G.buf)[i]
         return out
+
+
+def store_row(double[:, ::1] rows, Py_ssize_t i, list first, list rest):
+    """rows[i] = first followed by rest: the master's recording of a row, each value converted
+    to a double as numpy's assignment converts it (a value that is not a number raises
+    TypeError), without numpy's inspection of the lists."""
+    cdef Py_ssize_t j, n = len(first), m = len(rest)
+    if not 0 <= i < rows.shape[0] or n + m > rows.shape[1]:
+        raise IndexError(f"row {i} of {n} + {m} values does not fit a buffer of shape "
+                         f"({rows.shape[0]}, {rows.shape[1]})")
+    for j in range(n):
+        rows[i, j] = first[j]
+    for j in range(m):
+        rows[i, n + j] = rest[j]

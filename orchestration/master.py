@@ -114,9 +114,7 @@ class DirectUnit:
         self.comp.initialize(t0)
 
     def set_inputs(self, values):
-        vals = self.comp.values
-        for name, v in zip(self.inputs, values):
-            vals[name] = v
+        self.comp.values.update(zip(self.inputs, values))
 
     def set_input(self, name, value):
         self.comp.values[name] = value
@@ -632,6 +630,8 @@ class CoSimulation:
         jacobi = system.coupling == "jacobi"
         rec = self.recorder
         rows, times, n_rows = rec.rows, rec.times, rec.n
+        calls = fmi_calls()
+        store_row = calls.store_row if calls is not None and type(latest) is list else None
         bar = _progress(n_steps, self.progress)
         stop_reason = "stop time"
         current = system.order[0]
@@ -687,9 +687,13 @@ class CoSimulation:
                     full = True
                 if full:
                     times[n_rows] = t0 + (k + 1) * h
-                    rows[n_rows, :n_cols] = latest
-                    for j, v in enumerate(last_sched):
-                        rows[n_rows, n_cols + j] = v      # the value held over this step
+                    # the outputs, then each scheduled input's value held over this step
+                    if store_row is not None:
+                        store_row(rows, n_rows, latest, last_sched)
+                    else:
+                        rows[n_rows, :n_cols] = latest
+                        for j, v in enumerate(last_sched):
+                            rows[n_rows, n_cols + j] = v
                     n_rows += 1
                 if bar is not None and (k & 63) == 0:
                     bar.update(k + 1 - bar.n)

@@ -177,3 +177,28 @@ def test_fmi_calls_from_c_give_the_flight_ctypes_gives_and_its_errors(built_fmus
     assert cols_c == cols_p and (t_c == t_p).all() and (y_c == y_p).all()
     assert errors[0] == errors[1], errors
     assert f"fmi{fmi_version}DoStep returned fmi{fmi_version}Discard" in errors[0], errors[0]
+
+
+def test_the_recorded_row_from_c_holds_what_numpys_assignment_stores():
+    """`fmi_calls.store_row` (the master's recording of a row from C) against numpy's own
+    assignment of the same lists: the same doubles for floats, ints, bools and numpy scalars,
+    a refusal of what is not a number, and of a row that does not fit the buffer."""
+    import numpy as np
+
+    from parafoil_cosim.orchestration import master
+    calls = master.fmi_calls()
+    if calls is None:
+        pytest.skip("the master's calls from C are not compiled here")
+    first = [0.1, -2.5e-300, 3, True, np.float64(7.25), -0.0, float("nan"), 1e308]
+    rest = [np.float32(0.3), 5]
+    ours, numpys = np.zeros((3, 12)), np.zeros((3, 12))
+    calls.store_row(ours, 1, first, rest)
+    numpys[1, :len(first)] = first
+    numpys[1, len(first):len(first) + len(rest)] = rest
+    assert ours.tobytes() == numpys.tobytes()
+    with pytest.raises(TypeError):
+        calls.store_row(ours, 0, [1.0, "x"], [])
+    with pytest.raises(IndexError, match="does not fit"):
+        calls.store_row(ours, 3, first, rest)
+    with pytest.raises(IndexError, match="does not fit"):
+        calls.store_row(ours, 0, first * 2, rest)

@@ -239,6 +239,33 @@ def test_guidance_state_restores_bit_for_bit(vehicle, glide, landing_config):
         "h_gate", "dh_lap", "va_filt", "ws_filt"}
 
 
+
+def test_the_controllers_checked_call_of_the_guidance_flies_as_its_checked_update(vehicle, glide, landing_config):
+    """The controller calls the built-in guidance's `update_checked` (its inputs already
+    checked) and any other guidance object's `update`: a guidance that offers only `update`
+    (a wrapper of a LandingGuidance) flies the same landing, command for command, as the
+    LandingGuidance called directly; update_checked still refuses a bad dt by name."""
+
+    class OnlyUpdate:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def update(self, x, wind_ned=(0.0, 0.0, 0.0), dt=0.0):
+            return self.inner.update(x, wind_ned, dt)
+
+    wind = (-5.0, 1.0, 0.0)
+    x0 = start_state(glide, 500.0, 40.0, 300.0, 0.0, wind)
+    direct = NDIController(NDIConfig(), vehicle, guidance=LandingGuidance(landing_config))
+    wrapped = NDIController(NDIConfig(), vehicle, guidance=OnlyUpdate(LandingGuidance(landing_config)),
+                            b_nominal=direct.b_nominal)
+    a = fly(vehicle, direct, x0, 60.0, wind=wind, commands=dict(mode=3))
+    b = fly(vehicle, wrapped, x0, 60.0, wind=wind, commands=dict(mode=3))
+    assert np.array_equal(a.delta_a, b.delta_a) and np.array_equal(a.x, b.x)
+    assert len(set(a.phase)) >= 2                          # the flight went through the pattern
+    g = LandingGuidance(landing_config)
+    with pytest.raises(ModelInputError, match="guidance dt = -0.01"):
+        g.update_checked(list(map(float, x0)), -5.0, 1.0, 0.0, -0.01)
+
 def test_measured_glide_performance_is_a_first_order_filter(glide):
     """airspeed/sink_rate None: the plan uses |V_c,h - W_h| and w_c - W_d low-passed with
     performance_filter_time (exact discrete form k = dt / (tau + dt) per call)."""

@@ -146,10 +146,11 @@ if not PURE:
             extensions.append(Extension(f"{compiled.COMPILED_AS['orchestration']}.{name}",
                                         [f"orchestration/{name}.pyx"], optional=True,
                                         extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
-        # eq4 is written for the compiler (its annotations are C types); every other module is
-        # compiled as the Python it is: its annotations stay documentation, so that values are
-        # checked by the code's own messages and never converted or refused by the compiler
-        typed = [e for e in extensions if e.name.endswith(".eq4") or e.sources[0].endswith(".pyx")]
+        # eq4 and input_ranges are written for the compiler (their annotations are C types);
+        # every other module is compiled as the Python it is: its annotations stay
+        # documentation, so that values are checked by the code's own messages and never
+        # converted or refused by the compiler
+        typed = [e for e in extensions if e.name.split(".")[-1] in compiled.TYPED or e.sources[0].endswith(".pyx")]
         plain = [e for e in extensions if e not in typed]
         generated = (cythonize(typed, build_dir="build/cython", quiet=True,
                                compiler_directives={"language_level": 3})

@@ -2,9 +2,9 @@
 shadowing its edited source.
 
 The modules listed here are compiled by Cython at install time (setup.py), each from its own
-Python source, when Cython and a C compiler are there: `eq4` with its type annotations (C
-doubles), the others as they are (the interpreter's objects, with the call and attribute
-overhead of the per-step code compiled away). The source is the one truth; the binary is an
+Python source, when Cython and a C compiler are there: the `TYPED` ones with their type
+annotations (C doubles), the others as they are (the interpreter's objects, with the call and
+attribute overhead of the per-step code compiled away). The source is the one truth; the binary is an
 optional speed-up of it, and the arithmetic is the same IEEE arithmetic either way.
 
 Python imports an extension module before a source file of the same name. Each binary is
@@ -29,9 +29,12 @@ import warnings
 from pathlib import Path
 
 # the per-step code of every unit: compiled in this package when the build can
-MODELS = ("eq4", "errors", "numerics", "atmosphere", "turbulence", "wind", "integrators", "actuators",
-          "controller", "guidance", "sensors", "components", "sensors_component", "parawing",
+MODELS = ("eq4", "input_ranges", "errors", "numerics", "atmosphere", "turbulence", "wind", "integrators",
+          "actuators", "controller", "guidance", "sensors", "components", "sensors_component", "parawing",
           "parawing_component", "parawing_control", "landing_site")
+# of these, the ones written for the compiler: their annotations are C types (the others are
+# compiled as the Python they are, their annotations documentation)
+TYPED = ("eq4", "input_ranges")
 # the master's stepping loop (orchestration package)
 ORCHESTRATION = ("master",)
 # written for the compiler only (a .pyx, no Python source): the master's FMI calls from C; the

@@ -25,10 +25,11 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
-from operator import itemgetter, le
+from operator import itemgetter
 from typing import Any
 
 from .errors import ModelInputError
+from .input_ranges import finite, within
 
 DEG = math.pi / 180.0
 
@@ -100,10 +101,10 @@ def _input_check(cls):
     declaration order, that raises ModelInputError naming the first input that is not finite
     or outside its [min, max].
 
-    One itemgetter and two C-level comparison sweeps for the inputs with a range (a missing
-    end is the largest finite double, so NaN and inf fail), one sum for those without (a sum
-    is finite exactly when its terms are, unless finite terms overflow it: then the slow path
-    below, which names the offending input, finds none and the values pass).
+    One itemgetter and one sweep (`input_ranges.within`) for the inputs with a range (a
+    missing end is the largest finite double, so NaN and inf fail), one itemgetter and
+    `input_ranges.finite` for those without; only when one fails, the slow path below, which
+    names the offending input.
     """
     inputs = tuple(v for v in cls.VARIABLES if v.causality == "input" and v.type in ("Real", "Integer"))
     bounded = tuple(v for v in inputs if v.min is not None or v.max is not None)
@@ -112,7 +113,7 @@ def _input_check(cls):
     hi = tuple(_FLOAT_MAX if v.max is None else v.max for v in bounded)
     get_bounded = _getter([v.name for v in bounded]) if bounded else (lambda d: ())
     get_free = _getter([v.name for v in free]) if free else None
-    model, isfinite = cls.MODEL_NAME, math.isfinite
+    model = cls.MODEL_NAME
 
     def explain(values, t):
         for v in inputs:
@@ -127,8 +128,7 @@ def _input_check(cls):
 
     def check(values, t):
         b = get_bounded(values)
-        if not (all(map(le, lo, b)) and all(map(le, b, hi))
-                and (get_free is None or isfinite(sum(get_free(values))))):
+        if not (within(b, lo, hi) and (get_free is None or finite(get_free(values)))):
             explain(values, t)
         return b
 
@@ -422,8 +422,10 @@ class ParafoilComponent(Component):
         super().initialize(t0)
 
     def _publish(self):
-        self.values.update(zip(self.state_names, self.x))
-        self.values["delta_a_actual"] = self.brake.delta_a
+        val, x, names = self.values, self.x, self.state_names
+        for i in range(len(names)):         # compiled: cheaper than an update from zip
+            val[names[i]] = x[i]
+        val["delta_a_actual"] = self.brake.delta_a
         self._derived_valid = False
 
     def derived(self) -> dict:

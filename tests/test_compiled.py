@@ -202,3 +202,39 @@ def test_the_recorded_row_from_c_holds_what_numpys_assignment_stores():
         calls.store_row(ours, 3, first, rest)
     with pytest.raises(IndexError, match="does not fit"):
         calls.store_row(ours, 0, first * 2, rest)
+
+
+def _plain_source_module(name):
+    """models/<name>.py executed as plain Python (whatever is compiled), as a module of its own."""
+    import importlib.util
+    # a name inside the package, for its relative imports
+    spec = importlib.util.spec_from_file_location(f"{models.__name__}._plain_{name}", MODELS_DIR / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_input_range_sweep_decides_as_pythons_comparisons_compiled_and_plain():
+    """`input_ranges.within` and `finite` (the per-step input checks' sweep, compiled with C
+    doubles) against Python's own comparisons and math.isfinite, on random values, the ends of
+    the ranges, NaN, the infinities, ints and bools, in the binary and in the plain source."""
+    import math
+    import random
+
+    from parafoil_cosim.models import input_ranges
+    big = sys.float_info.max
+    rng = random.Random(7)
+    cases = []
+    for _ in range(400):
+        n = rng.randint(0, 6)
+        lo = tuple(rng.choice([-big, rng.uniform(-10, 0), 0.0, 1]) for _ in range(n))
+        hi = tuple(max(a, rng.choice([big, rng.uniform(0, 10), 0.0, 3])) for a in lo)
+        vals = tuple(rng.choice([rng.uniform(-12, 12), a, b, math.nan, math.inf, -math.inf, 2, True, -0.0,
+                                 math.nextafter(a, -math.inf), math.nextafter(b, math.inf)])
+                     for a, b in zip(lo, hi))
+        cases.append((vals, lo, hi))
+    for module in (input_ranges, _plain_source_module("input_ranges")):
+        for vals, lo, hi in cases:
+            expected = all(a <= v <= b for v, a, b in zip(vals, lo, hi))
+            assert module.within(vals, lo, hi) is expected, (module, vals, lo, hi)
+            assert module.finite(vals) is all(math.isfinite(v) for v in vals), (module, vals)

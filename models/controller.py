@@ -148,6 +148,10 @@ class ControlMode(IntEnum):
     GUIDANCE = 3
 
 
+# the modes as module constants for the per-step code (an Enum class's attributes are slow on
+# Python 3.11: models/guidance.py)
+_OPEN_LOOP, _YAW_RATE, _GUIDANCE = ControlMode.OPEN_LOOP, ControlMode.YAW_RATE, ControlMode.GUIDANCE
+
 _MODE_NAMES = {m.name.lower(): m for m in ControlMode}
 _MODE_NAMES.update({"open": ControlMode.OPEN_LOOP, "openloop": ControlMode.OPEN_LOOP,
                     "yawrate": ControlMode.YAW_RATE, "r_cmd": ControlMode.YAW_RATE,
@@ -517,7 +521,7 @@ class NDIController:
         p = None
         if self.reel_rate is not None and reel is not None and dt > 0.0:
             p = self.predict_reel(reel[0], reel[1], dt)
-        if m is ControlMode.OPEN_LOOP:
+        if m is _OPEN_LOOP:
             da = require_finite("delta_a", delta_a)
             out_da, sat = clip_brake(da, self.delta_max)
             return ControlOutput(out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m,
@@ -578,11 +582,11 @@ class NDIController:
         cfg = self.config
         g_out = None
         psi_dot_d = 0.0
-        if m is ControlMode.YAW_RATE:
+        if m is _YAW_RATE:
             r_cmd = require_finite("r_cmd", r_cmd)
             r_cmd_dot = require_finite("r_cmd_dot", r_cmd_dot)
         else:
-            if m is ControlMode.GUIDANCE:
+            if m is _GUIDANCE:
                 if self.guidance is None:
                     raise ModelInputError("control mode 3 (guidance) needs a guidance object; this "
                                           "controller was built without one")

@@ -248,6 +248,11 @@ class Phase(IntEnum):
     LANDED = 6
 
 
+# the phases as module constants for the per-step code: on Python 3.11 every attribute of an Enum
+# class goes through EnumType's __getattr__ hook, several times the cost of a global's lookup
+_HOMING, _ENERGY, _DOWNWIND, _TURN_FINAL = Phase.HOMING, Phase.ENERGY, Phase.DOWNWIND, Phase.TURN_FINAL
+_FINAL, _DIRECT, _LANDED = Phase.FINAL, Phase.DIRECT, Phase.LANDED
+
 class GuidanceOutput(NamedTuple):
     psi_cmd: float               # heading command [rad]
     phase: int                   # Phase (WaypointGuidance: index of the active waypoint)
@@ -692,7 +697,7 @@ class LandingGuidance:
         self.reset()
 
     def reset(self) -> None:
-        self.phase = Phase.HOMING
+        self.phase = _HOMING
         self.initialized = False
         self.psi_land = 0.0
         self.side = 1
@@ -707,7 +712,7 @@ class LandingGuidance:
 
     @property
     def landed(self) -> bool:
-        return self.phase is Phase.LANDED
+        return self.phase is _LANDED
 
     # ---- the law ----------------------------------------------------------------------
     def update(self, x, wind_ned=(0.0, 0.0, 0.0), dt: float = 0.0) -> GuidanceOutput:
@@ -733,7 +738,7 @@ class LandingGuidance:
         if not self.initialized:
             self._initialize(n, e, w, wn, we, x[5])
         self._plan(tn, te)
-        if self.phase in (Phase.HOMING, Phase.ENERGY) and w >= cfg.calm_wind:
+        if self.phase in (_HOMING, _ENERGY) and w >= cfg.calm_wind:
             self.psi_land = math.atan2(-we, -wn)
         psi_land = self.psi_land
         fc, fs = math.cos(psi_land), math.sin(psi_land)
@@ -757,47 +762,47 @@ class LandingGuidance:
 
         ph = self.phase
         if h <= cfg.touchdown_height:
-            ph = Phase.LANDED
-        elif ph is Phase.HOMING:
+            ph = _LANDED
+        elif ph is _HOMING:
             if turn_now:
-                ph, self.turn_dir = Phase.TURN_FINAL, turn_dir
+                ph, self.turn_dir = _TURN_FINAL, turn_dir
             elif h <= h_direct:
-                ph = Phase.DIRECT
+                ph = _DIRECT
             elif math.hypot(en - n, ee - e) <= cfg.capture_radius:
                 need = self._h_needed_at_entry(ws, gs_down, gs_final, w_f)
                 if h > need + self._lap_loss(va, ws):
-                    ph = Phase.ENERGY
+                    ph = _ENERGY
                 else:
-                    ph = Phase.DOWNWIND
+                    ph = _DOWNWIND
                 self.in_gate, self.h_gate = False, None
-        elif ph is Phase.ENERGY:
+        elif ph is _ENERGY:
             if h <= h_direct:
-                ph = Phase.DIRECT
-        elif ph is Phase.DOWNWIND:
+                ph = _DIRECT
+        elif ph is _DOWNWIND:
             if h <= h_direct:
-                ph = Phase.DIRECT
+                ph = _DIRECT
             elif turn_now or -a >= cfg.final_leg_max:
-                ph, self.turn_dir = Phase.TURN_FINAL, turn_dir
+                ph, self.turn_dir = _TURN_FINAL, turn_dir
         self.phase = ph
 
         excess = 0.0
-        if ph is Phase.HOMING:
+        if ph is _HOMING:
             chi = bearing(n, e, en, ee)
             excess = h - h_direct
-        elif ph is Phase.ENERGY:
+        elif ph is _ENERGY:
             chi, excess = self._energy(n, e, h, en, ee, fc, fs, va, ws, gs_down, gs_final, w_f)
-        elif ph is Phase.DOWNWIND:
+        elif ph is _DOWNWIND:
             chi, _x, _a = line_following_course(n, e, en, ee, psi_land + math.pi, cfg.k_path, cfg.chi_inf)
             excess = turn_excess
-        elif ph is Phase.TURN_FINAL:
+        elif ph is _TURN_FINAL:
             psi, done = uturn_heading_command(x[5], psi_final, self.turn_dir, cfg.final_capture_angle)
             if not done:
                 return GuidanceOutput(psi, int(ph), wrap_angle(psi_land), dist, turn_excess, psi_land)
             self.phase = self._start_final(lat)
             return self._final(n, e, h, a, lat, va, ws, gs_final, wn, we, dist, (gwn, gwe))
-        elif ph is Phase.FINAL:
+        elif ph is _FINAL:
             return self._final(n, e, h, a, lat, va, ws, gs_final, wn, we, dist, (gwn, gwe))
-        elif ph is Phase.DIRECT:
+        elif ph is _DIRECT:
             chi = chi_to_target
             excess = h - h_direct
             if self.site is not None:
@@ -861,7 +866,7 @@ class LandingGuidance:
     def _start_final(self, lat) -> Phase:
         self.s_sign = 1 if lat < 0.0 else -1     # a first S-turn toward the line
         self.s_active = False
-        return Phase.FINAL
+        return _FINAL
 
     def _h_needed_at_entry(self, ws, gs_down, gs_final, w_f) -> float:
         """Height needed at E for the shortest planned pattern: final_leg_min downwind, the
@@ -896,7 +901,7 @@ class LandingGuidance:
         lap = self._lap_loss(va, ws)
         to_gate = ((side * rel) % TWO_PI) / TWO_PI * lap      # height lost flying on to E
         if (inside and h - lap < need) or (not inside and h - to_gate < need):
-            self.phase = Phase.DOWNWIND
+            self.phase = _DOWNWIND
             chi, _x, _a = line_following_course(n, e, en, ee, self.psi_land + math.pi, cfg.k_path,
                                                 cfg.chi_inf)
         return chi, h - need
@@ -958,7 +963,7 @@ class LandingGuidance:
             chi_site = self._site_course(n, e, h, chi_line, va, ws, *glide_wind, nearest_target=False)
             if chi_site is not None:
                 psi = wind_corrected_heading(chi_site, va, wn, we) if cfg.wind_correction else chi_site
-                return GuidanceOutput(psi, int(Phase.FINAL), chi_site, dist, 0.0, psi_land)
+                return GuidanceOutput(psi, int(_FINAL), chi_site, dist, 0.0, psi_land)
             if d > 0.0 and hh > cfg.s_turn_stop_height and d * ws / gs_final <= hh:
                 self._plan(cfg.target_n, cfg.target_e)      # the S-turns below can still reach the target
         excess = hh - ws * max(d, 0.0) / gs_final      # above the straight glide to the target
@@ -988,7 +993,7 @@ class LandingGuidance:
             chi, _x, _a = line_following_course(n, e, cfg.target_n, cfg.target_e, psi_land, cfg.k_path,
                                                 cfg.chi_inf)
             psi = wind_corrected_heading(chi, va, wn, we) if cfg.wind_correction else wrap_angle(chi)
-        return GuidanceOutput(psi, int(Phase.FINAL), wrap_angle(chi), dist, excess, psi_land)
+        return GuidanceOutput(psi, int(_FINAL), wrap_angle(chi), dist, excess, psi_land)
 
     # ---- state ------------------------------------------------------------------------
     _KEYS = ("phase", "initialized", "psi_land", "side", "turn_dir", "s_sign", "s_active", "in_gate", "h_gate",

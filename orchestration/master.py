@@ -34,6 +34,7 @@ import shutil
 import sys
 import time as _time
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,17 @@ def fmi_calls():
             mod = None
         _FMI_CALLS.append(mod)
     return _FMI_CALLS[0]
+
+
+def _gather(indices):
+    """A function list -> tuple of the items at `indices` (one C call: operator.itemgetter), or
+    None for no indices."""
+    if not indices:
+        return None
+    if len(indices) == 1:
+        i = indices[0]
+        return lambda values: (values[i],)
+    return itemgetter(*indices)
 
 
 def _address(ctypes, function) -> int:
@@ -626,7 +638,7 @@ class CoSimulation:
             fast_pos = [col_index[f"{inst}.{n}"] for n in fast]
             if every > 1:
                 units[inst].bind_fast(fast)
-            plan.append((units[inst], self.in_src[inst], a, b, fast_pos))
+            plan.append((units[inst], _gather(self.in_src[inst]), a, b, fast_pos))
         jacobi = system.coupling == "jacobi"
         rec = self.recorder
         rows, times, n_rows = rec.rows, rec.times, rec.n
@@ -654,14 +666,14 @@ class CoSimulation:
                     prev[:] = latest
                 if jacobi:
                     snapshot = list(latest)
-                    for unit, src, a, b, fp in plan:
+                    for unit, gather, a, b, fp in plan:
                         current = unit.instance
-                        if src:
-                            unit.set_inputs([snapshot[i] for i in src])
-                    for unit, src, a, b, fp in plan:
+                        if gather is not None:
+                            unit.set_inputs(gather(snapshot))
+                    for unit, _, a, b, fp in plan:
                         current = unit.instance
                         unit.do_step(t, h)
-                    for unit, src, a, b, fp in plan:
+                    for unit, _, a, b, fp in plan:
                         current = unit.instance
                         if full:
                             latest[a:b] = unit.get_outputs()
@@ -669,10 +681,10 @@ class CoSimulation:
                             for i, v in zip(fp, unit.get_fast()):
                                 latest[i] = v
                 else:
-                    for unit, src, a, b, fp in plan:
+                    for unit, gather, a, b, fp in plan:
                         current = unit.instance
-                        if src:
-                            unit.set_inputs([latest[i] for i in src])
+                        if gather is not None:
+                            unit.set_inputs(gather(latest))
                         unit.do_step(t, h)
                         if full:
                             latest[a:b] = unit.get_outputs()
@@ -681,7 +693,7 @@ class CoSimulation:
                                 latest[i] = v
                 stopped = stop_idx is not None and latest[stop_idx] < stop_level
                 if stopped and not full:
-                    for unit, src, a, b, fp in plan:
+                    for unit, _, a, b, fp in plan:
                         current = unit.instance
                         latest[a:b] = unit.get_outputs()
                     full = True

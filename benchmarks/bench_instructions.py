@@ -4,7 +4,9 @@ wall-clock times are not (the count does not depend on what else the machine is 
 Flies the heading-tracking scenario twice in child processes under callgrind, for a short
 and a longer stop time, and divides the difference of the two processes' instruction totals
 by the extra steps: start-up, imports and initialization cancel. PYTHONHASHSEED is fixed so
-that both children hash, and so look up, alike. A before/after comparison of a change to
+that both children hash, and so look up, alike, and numpy's BLAS runs on one thread: its idle
+worker threads would otherwise spin for as long as the scheduler lets them, and callgrind
+counts their instructions too. A before/after comparison of a change to
 the per-step code is then a comparison of two numbers that do not move with the machine's
 load (`bench_cosim.py` gives the seconds). Needs valgrind; takes about a minute.
 
@@ -37,7 +39,7 @@ run(load_scenario("heading-tracking").with_overrides(**kw), progress=False)
 def _count(backend: str, stop: float, fmus: str, workdir: str) -> int:
     """Instructions of a whole child process flying to `stop`."""
     out = os.path.join(workdir, f"cg-{backend}-{stop:g}.out")
-    env = dict(os.environ, PYTHONHASHSEED="0")
+    env = dict(os.environ, PYTHONHASHSEED="0", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
     subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", sys.executable, "-c",
                     _FLIGHT, backend, str(stop), fmus], env=env, check=True, capture_output=True)
     with open(out) as f:

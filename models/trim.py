@@ -28,7 +28,7 @@ import bisect
 import copy
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from .dynamics import (G0, IDX, ModelParams, _rhs_complex, _rhs_real, check_inputs,
@@ -384,13 +384,31 @@ def trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
 
     Trims are memoised per (vehicle, controls, density): a campaign's runs and every FMU
     instance start from the same few trims. Each call returns its own copy.
+
+    A straight glide (delta_a = 0) is memoised for the vehicle with its delta_a derivatives
+    taken as their signs (`_zero_command_twin`): the equations use each of them only
+    multiplied by delta_a or |delta_a|, exact zeros here, whose sign alone it decides. So
+    vehicles that differ only in those derivatives (a controller's onboard model with a
+    mismatch in them, as a campaign draws it run by run) share one glide, the very numbers
+    each would give on its own.
     """
     from .vehicle import default_vehicle
     v = vehicle if vehicle is not None else default_vehicle()
     if mu is not None:
         v = v.with_rigging(mu)
     check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
-    return copy.deepcopy(_trim_cached(v, float(delta_a), float(delta_s), float(rho)))
+    key = _zero_command_twin(v) if delta_a == 0.0 else v
+    return copy.deepcopy(_trim_cached(key, float(delta_a), float(delta_s), float(rho)))
+
+
+# the vehicle's parameters that multiply delta_a (or |delta_a|) in the equations (models/eq4.py)
+DELTA_A_DERIVATIVES = ("CL_da", "CD_da", "Cm_da", "CY_da", "Cl_da", "Cn_da")
+
+
+def _zero_command_twin(vehicle: Vehicle) -> Vehicle:
+    """The vehicle with each delta_a derivative replaced by +-1.0 of its sign (-0.0 -> -1.0):
+    at delta_a = 0 its products are the vehicle's own signed zeros (`trim`)."""
+    return replace(vehicle, **{name: math.copysign(1.0, getattr(vehicle, name)) for name in DELTA_A_DERIVATIVES})
 
 
 @functools.lru_cache(maxsize=256)

@@ -348,6 +348,30 @@ def test_trimmed_glide_stays_trimmed(params, glide):
     assert X[-1, 0] == pytest.approx(x0[15] * 30.0, rel=1e-9)
 
 
+
+def test_glides_of_vehicles_differing_in_their_delta_a_derivatives_are_each_their_own(vehicle):
+    """A straight glide (delta_a = 0) is shared between vehicles that differ only in the
+    derivatives multiplying delta_a: each gets, bit for bit, the trim solved for itself alone
+    (the uncached solver, the oracle), scaled up, down or to zero (a flipped sign makes another
+    glide, whose zeros have the other sign); a turn (delta_a != 0) is not shared."""
+    import dataclasses
+
+    from parafoil_cosim.models import trim as trim_module
+
+    def fields(t):
+        return [repr(getattr(t, f.name)) for f in dataclasses.fields(t)]
+
+    variants = [vehicle.scaled(Cn_da=0.83, Cl_da=1.17), vehicle.scaled(Cn_da=1.21, CL_da=0.5, CD_da=2.0),
+                vehicle.scaled(Cm_da=0.0, CY_da=-1.0), vehicle]
+    trim_module._trim_cached.cache_clear()
+    for v in variants:
+        assert fields(trim(0.0, 0.05, vehicle=v, rho=1.1)) == fields(trim_module._trim(0.0, 0.05, None, v, 1.1))
+    info = trim_module._trim_cached.cache_info()
+    assert (info.misses, info.hits) == (2, 2)          # the flipped sign is a glide of its own
+    trim(0.05, 0.05, vehicle=variants[0], rho=1.1)
+    trim(0.05, 0.05, vehicle=variants[1], rho=1.1)
+    assert trim_module._trim_cached.cache_info().misses == 4
+
 # ----- the seed's behaviours at mu = 9 deg ------------------------------------------------------
 
 SEED_TURN_RATE = 15.66  # deg/s, seed Fig. 13 / sec. V

@@ -34,6 +34,7 @@ Everything is plain `math` on Python floats: `atmosphere` is called every
 integration step, and numpy scalars would make it several times slower.
 """
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -75,6 +76,11 @@ class AirState(NamedTuple):
     p: float
     rho: float
     a: float
+
+
+# AirState from the tuple of all its fields, in order, by tuple.__new__ itself: the
+# per-step path without the NamedTuple's __new__, a Python function
+_new_air_state = functools.partial(tuple.__new__, AirState)
 
 
 def geopotential_altitude(z):
@@ -123,7 +129,7 @@ def atmosphere(z_msl, dT=0.0):
         T_std = _T1 + _L2 * (H - _H2)
         p = _P2 * (T_std / _T1) ** _EXP2
     T = T_std + dT
-    return AirState(T, p, p / (R_AIR * T), math.sqrt(GAMMA * R_AIR * T))
+    return _new_air_state((T, p, p / (R_AIR * T), math.sqrt(GAMMA * R_AIR * T)))
 
 
 def air_at_height(h, field_elevation=0.0, dT=0.0):

@@ -123,6 +123,7 @@ controller never uses it.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from enum import IntEnum
@@ -282,6 +283,11 @@ class Inversion(NamedTuple):
     effectiveness: float      # |r_odd| - |r_even| [rad/s^2]
 
 
+# Inversion from the tuple of all its fields, in order, by tuple.__new__ itself: the
+# per-step path without the NamedTuple's __new__, a Python function
+_new_inversion = functools.partial(tuple.__new__, Inversion)
+
+
 def invert_yaw_affine(r_p_dot_desired: float, r0: float, r_odd: float, r_even: float,
                       b_nominal: float, singular_threshold: float) -> Inversion:
     """delta_a giving r_p_dot_desired (eq. 24 with the |delta_a| branches; module docstring).
@@ -291,15 +297,15 @@ def invert_yaw_affine(r_p_dot_desired: float, r0: float, r_odd: float, r_even: f
     """
     eff = abs(r_odd) - abs(r_even)
     if not (eff >= singular_threshold * abs(b_nominal)):   # also catches NaN
-        return Inversion(r_p_dot_desired / b_nominal, True, eff)
+        return _new_inversion((r_p_dot_desired / b_nominal, True, eff))
     need = r_p_dot_desired - r0
     d = need / (r_odd + r_even)
     if d >= 0.0:
-        return Inversion(d, False, eff)
+        return _new_inversion((d, False, eff))
     d = need / (r_odd - r_even)
     if d < 0.0:
-        return Inversion(d, False, eff)
-    return Inversion(0.0, True, eff)   # unreachable while eff > 0 (monotone map)
+        return _new_inversion((d, False, eff))
+    return _new_inversion((0.0, True, eff))   # unreachable while eff > 0 (monotone map)
 
 
 def clip_brake(delta_a: float, delta_a_max: float) -> tuple[float, bool]:
@@ -391,6 +397,11 @@ class ControlOutput(NamedTuple):
     d_hat: float = 0.0           # disturbance observer's yaw-acceleration estimate [rad/s^2]
     rate_limited: bool = False   # the command was limited to what the reel covers in the step
     reel_position: float = math.nan  # predicted reel position at this call [1] (reel controllers)
+
+
+# ControlOutput from the tuple of all its fields, in order, by tuple.__new__ itself: the
+# per-step path without the NamedTuple's __new__, a Python function
+_new_output = functools.partial(tuple.__new__, ControlOutput)
 
 
 STATE_SCHEMA = "ndi_controller/2"
@@ -524,8 +535,8 @@ class NDIController:
         if m is _OPEN_LOOP:
             da = require_finite("delta_a", delta_a)
             out_da, sat = clip_brake(da, self.delta_max)
-            return ControlOutput(out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m,
-                                 reel_position=out_da if p is None else p), None
+            return _new_output((out_da, da, float(r_cmd), float(psi_cmd), 0.0, 0.0, sat, False, 0.0, m, None,
+                                0.0, False, out_da if p is None else p)), None
         rd, r_cmd, psi_cmd, psi_dot_d, g_out, ya = self._law(x, u, m, r_cmd, psi_cmd, r_cmd_dot, dt)
         r_p = x[_I_R]
         d_hat = 0.0
@@ -614,9 +625,9 @@ class NDIController:
                 out_da, limited = p + step, True
             elif out_da < p - step:
                 out_da, limited = p - step, True
-        return ControlOutput(out_da, inv.delta_a, r_cmd, float(psi_cmd), r_dot_target + d_hat, psi_dot_d,
-                             sat, inv.singular, inv.effectiveness, m, g_out, d_hat, limited,
-                             out_da if p is None else p)
+        return _new_output((out_da, inv.delta_a, r_cmd, float(psi_cmd), r_dot_target + d_hat, psi_dot_d,
+                            sat, inv.singular, inv.effectiveness, m, g_out, d_hat, limited,
+                            out_da if p is None else p))
 
     # ---- state ------------------------------------------------------------------------
     def get_state(self) -> dict:

@@ -262,6 +262,11 @@ class YawAffine(NamedTuple):
         return self.r0 + self.r_odd * delta_a + self.r_even * abs(delta_a)
 
 
+# YawAffine from the tuple of all its fields, in order, by tuple.__new__ itself: the
+# per-step path without the NamedTuple's __new__, a Python function
+_new_yaw_affine = functools.partial(tuple.__new__, YawAffine)
+
+
 def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     """The canopy yaw acceleration as an affine function of delta_a (u[0] is ignored).
 
@@ -273,7 +278,7 @@ def yaw_acceleration_affine(x, u, params: ModelParams) -> YawAffine:
     """
     u = list(u)
     u[0] = 0.0
-    return YawAffine(*_evaluate(x, u, params.packed, _eq4.YAW_AFFINE))
+    return _new_yaw_affine(_evaluate(x, u, params.packed, _eq4.YAW_AFFINE))
 
 
 def jacobian_columns(t, x, u, params: ModelParams, wrt: str = "x", columns=None, h: float = 1e-30) -> list:

@@ -127,6 +127,7 @@ miss.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from enum import IntEnum
@@ -262,6 +263,10 @@ class GuidanceOutput(NamedTuple):
     psi_land: float              # landing heading (into the wind) [rad]
 
 
+# GuidanceOutput from the tuple of all its fields, in order, by tuple.__new__ itself: the
+# per-step path without the NamedTuple's __new__, a Python function
+_new_output = functools.partial(tuple.__new__, GuidanceOutput)
+
 _USED = ((_IN, "x_n"), (_IE, "y_e"), (_IH, "h"), (5, "psi_p"), (_IU, "u_c"), (_IV, "v_c"), (_IW, "w_c"))
 
 
@@ -339,7 +344,7 @@ class WaypointGuidance:
         chi = bearing(n, e, tn, te)
         va, _ws = air_data(x, wn, we, wd)
         psi = wind_corrected_heading(chi, va, wn, we) if self.wind_correction else chi
-        return GuidanceOutput(psi, self.index, chi, math.hypot(tn - n, te - e), 0.0, chi)
+        return _new_output((psi, self.index, chi, math.hypot(tn - n, te - e), 0.0, chi))
 
     def get_state(self) -> dict:
         return {"schema": self.SCHEMA, "index": int(self.index)}
@@ -797,7 +802,7 @@ class LandingGuidance:
         elif ph is _TURN_FINAL:
             psi, done = uturn_heading_command(x[5], psi_final, self.turn_dir, cfg.final_capture_angle)
             if not done:
-                return GuidanceOutput(psi, int(ph), wrap_angle(psi_land), dist, turn_excess, psi_land)
+                return _new_output((psi, int(ph), wrap_angle(psi_land), dist, turn_excess, psi_land))
             self.phase = self._start_final(lat)
             return self._final(n, e, h, a, lat, va, ws, gs_final, wn, we, dist, (gwn, gwe))
         elif ph is _FINAL:
@@ -811,7 +816,7 @@ class LandingGuidance:
         else:   # LANDED
             chi = psi_land
         psi = wind_corrected_heading(chi, va, wn, we) if cfg.wind_correction else wrap_angle(chi)
-        return GuidanceOutput(psi, int(self.phase), wrap_angle(chi), dist, excess, psi_land)
+        return _new_output((psi, int(self.phase), wrap_angle(chi), dist, excess, psi_land))
 
     def _performance(self, x, wn, we, wd, dt):
         """(V_a, w_s) for the plan: the configured figures, or the filtered measurement
@@ -963,7 +968,7 @@ class LandingGuidance:
             chi_site = self._site_course(n, e, h, chi_line, va, ws, *glide_wind, nearest_target=False)
             if chi_site is not None:
                 psi = wind_corrected_heading(chi_site, va, wn, we) if cfg.wind_correction else chi_site
-                return GuidanceOutput(psi, int(_FINAL), chi_site, dist, 0.0, psi_land)
+                return _new_output((psi, int(_FINAL), chi_site, dist, 0.0, psi_land))
             if d > 0.0 and hh > cfg.s_turn_stop_height and d * ws / gs_final <= hh:
                 self._plan(cfg.target_n, cfg.target_e)      # the S-turns below can still reach the target
         excess = hh - ws * max(d, 0.0) / gs_final      # above the straight glide to the target
@@ -993,7 +998,7 @@ class LandingGuidance:
             chi, _x, _a = line_following_course(n, e, cfg.target_n, cfg.target_e, psi_land, cfg.k_path,
                                                 cfg.chi_inf)
             psi = wind_corrected_heading(chi, va, wn, we) if cfg.wind_correction else wrap_angle(chi)
-        return GuidanceOutput(psi, int(_FINAL), wrap_angle(chi), dist, excess, psi_land)
+        return _new_output((psi, int(_FINAL), wrap_angle(chi), dist, excess, psi_land))
 
     # ---- state ------------------------------------------------------------------------
     _KEYS = ("phase", "initialized", "psi_land", "side", "turn_dir", "s_sign", "s_active", "in_gate", "h_gate",

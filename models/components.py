@@ -494,10 +494,9 @@ class ParafoilComponent(Component):
             u1 = [brake.position_after(cmd, h if k == n - 1 else (k + 1) * dt)] + rest
             xs = rk4_step_staged(xs, u0, um, u1, params, t + k * dt, dt)
             u0 = u1
-        for v in xs:
-            if not math.isfinite(v):
-                raise ModelInputError(f"the state became non-finite during the step at t = {t:.6g} s "
-                                      f"(h = {h} s, {n} sub-steps): the flight left the model's domain")
+        if not finite(xs):
+            raise ModelInputError(f"the state became non-finite during the step at t = {t:.6g} s "
+                                  f"(h = {h} s, {n} sub-steps): the flight left the model's domain")
         return xs
 
     def get_state(self) -> dict:

@@ -26,6 +26,7 @@ from typing import Callable, Sequence
 
 from .dynamics import ModelParams, _rhs_real, _rk4_staged, check_inputs, check_state, jacobian_columns
 from .errors import ModelInputError
+from .input_ranges import finite
 from .numerics import LinAlgError, eigvals
 
 
@@ -51,11 +52,10 @@ def integrate_step(x, u, params: ModelParams, t: float, h: float, n_sub: int = 1
     xs = x if type(x) is list else list(map(float, x))
     dt = h / n_sub
     for k in range(n_sub):
-        xs = rk4_step(xs, u, params, t + k * dt, dt)
-    for v in xs:
-        if not math.isfinite(v):
-            raise ModelInputError(f"the state became non-finite during the step at t = {t:.6g} s "
-                                  f"(h = {h} s, {n_sub} sub-steps): the flight left the model's domain")
+        xs = _rk4_staged(_rhs_real, t + k * dt, xs, u, u, u, params, dt)      # `rk4_step`
+    if not finite(xs):
+        raise ModelInputError(f"the state became non-finite during the step at t = {t:.6g} s "
+                              f"(h = {h} s, {n_sub} sub-steps): the flight left the model's domain")
     return xs
 
 

@@ -372,6 +372,18 @@ def test_glides_of_vehicles_differing_in_their_delta_a_derivatives_are_each_thei
     trim(0.05, 0.05, vehicle=variants[1], rho=1.1)
     assert trim_module._trim_cached.cache_info().misses == 4
 
+
+def test_a_step_whose_state_overflows_is_refused_with_the_state_before_it_kept(params, glide):
+    """RK4 over a step far beyond the model's time scales overflows the state to inf and NaN:
+    the step is refused by name (its time, its size), and the state passed in is untouched."""
+    x = list(glide.state())
+    before = list(x)
+    with pytest.raises(ModelInputError, match=r"non-finite during the step at t = 0 s \(h = 1e\+300 s, 1 sub-steps\)"):
+        integrate_step(x, (0.0, 0.0, 0.0, 0.0, 0.0, RHO0), params, 0.0, 1e300, 1)
+    assert x == before
+    # a sane step from the same state is finite
+    assert all(math.isfinite(v) for v in integrate_step(x, (0.0, 0.0, 0.0, 0.0, 0.0, RHO0), params, 0.0, 0.01, 1))
+
 # ----- the seed's behaviours at mu = 9 deg ------------------------------------------------------
 
 SEED_TURN_RATE = 15.66  # deg/s, seed Fig. 13 / sec. V

@@ -116,8 +116,12 @@ def atmosphere(z_msl, dT=0.0):
     Returns an `AirState(T, p, rho, a)`. Raises ModelInputError if z_msl is not in
     [0, 32000] m or dT is not in [-100, 100] K.
     """
-    z = _check_altitude("altitude z_msl", z_msl)
-    dT = _check_dT(dT)
+    return standard_air(_check_altitude("altitude z_msl", z_msl), _check_dT(dT))
+
+
+def standard_air(z, dT):
+    """`atmosphere` of values already checked: z a float in [Z_MIN, Z_MAX] m, dT a float in
+    [DT_MIN, DT_MAX] K (the wind component's declared ranges keep its air there)."""
     H = R0_EARTH * z / (R0_EARTH + z)
     if H <= _H1:  # troposphere, 1976 eq. 33a (lapse rate non-zero)
         T_std = T_SL + _L0 * H

@@ -619,7 +619,7 @@ class WindComponent(Component):
 
     def _publish(self, wn, we, wd):
         val = self.values
-        air = self.field.air_data(val["h"])
+        air = self.field.air_data_checked(val["h"])      # h within its declared range
         val["wind_n"], val["wind_e"], val["wind_d"] = wn, we, wd
         val["rho"], val["T"], val["p"] = air.rho, air.T, air.p
 

@@ -59,7 +59,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import NamedTuple
 
-from .atmosphere import air_at_height
+from .atmosphere import Z_MAX, air_at_height, standard_air
 from .errors import ModelInputError, require_finite
 from .files import MIB, read_small_text
 from .turbulence import FT, SEVERITY_W20, DrydenTurbulence, validate_seed
@@ -550,6 +550,15 @@ class WindField:
     def air_data(self, h):
         """AirState(T, p, rho, a) at height h over the field (field_elevation, dT)."""
         return air_at_height(h, self.config.field_elevation, self.config.dT)
+
+    def air_data_checked(self, h):
+        """`air_data` at a height h (a float) already checked to keep field_elevation + h within
+        the atmosphere model (the wind component's input range; the configuration's own values
+        are checked when it is made)."""
+        z = self.config.field_elevation + h
+        if not z <= Z_MAX:
+            return self.air_data(h)             # which says what is out of range
+        return standard_air(z, self.config.dT)
 
     # ---- state
     @property

@@ -610,3 +610,15 @@ def test_config_from_mapping_rejects_unknown_keys_and_builds_gusts():
     cfg = WindConfig.from_mapping({"profile": "A", "wind_from": 0.0,
                                    "gust": {"amplitude_ned": [0.0, 0.0, -2.0], "length_m": 30.0}})
     assert cfg.gust == DiscreteGust((0.0, 0.0, -2.0), 30.0, 0.0)
+
+
+def test_the_checked_air_data_is_the_standard_atmosphere_and_refuses_air_above_it():
+    """`WindField.air_data_checked` (the wind component's per-step air, its height checked
+    already) gives the very AirState of `atmosphere(field_elevation + h, dT)` through the
+    troposphere, the tropopause and the stratosphere, and where field_elevation + h is above
+    the model it refuses by name, as `air_data` does."""
+    f = WindField(WindConfig(profile="calm", field_elevation=1500.0, dT=-12.5))
+    for h in (0.0, 0.3, 900.0, 9519.0, 9520.0, 12000.0, 18000.0, 30500.0):
+        assert f.air_data_checked(h) == atmosphere(1500.0 + h, -12.5)
+    with pytest.raises(ModelInputError, match="above the top of the atmosphere model"):
+        f.air_data_checked(30500.5)

@@ -376,6 +376,7 @@ class ParafoilComponent(Component):
         self._integrate, self._rk4_staged, self._joint_outputs = integrate_step, rk4_step_staged, joint_outputs
         self._derived_valid = False
         self.brake = None           # actuators.BrakeActuator, from initialize
+        self._passthrough = True    # its config's passthrough, kept for the per-step code
 
     def brake_config(self, values: dict | None = None):
         """The brake actuator's `actuators.BrakeActuatorConfig` of the parameters (0: none);
@@ -405,6 +406,7 @@ class ParafoilComponent(Component):
         u = self.check_inputs(t0)
         da, ds, wn, we, wd, rho = u
         self.brake = BrakeActuator(brake_config, da)        # on the commanded position
+        self._passthrough = brake_config.passthrough
         if val["start_trimmed"]:
             tr = trim(da, ds, vehicle=vehicle, rho=rho)
             x = tr.state_list(val["x0_n"], val["y0_e"], val["h0"], val["psi0"])
@@ -433,7 +435,7 @@ class ParafoilComponent(Component):
         the brake actuator's position; a pass-through's is the command)."""
         val = self.values
         u = [val[n] for n in self.INPUTS]
-        if not self.brake.config.passthrough:
+        if not self._passthrough:
             u[0] = self.brake.delta_a
         alpha, beta, V, fn, fe, fd = self._joint_outputs(self.x, u, self.params)
         un, ve, wd = self.x[15], self.x[16], self.x[17]
@@ -468,7 +470,7 @@ class ParafoilComponent(Component):
     def do_step(self, t: float, h: float):
         u = self._check_inputs(self.values, t)      # every input has a range: u, in INPUTS order
         x, params, brake = self.x, self.params, self.brake
-        if brake.config.passthrough:
+        if self._passthrough:
             n = self.substep_guard.substeps(x, u, params, h, self.values["n_substeps"])
             self.x = self._integrate(x, u, params, t, h, n)
             brake.follow(u[0])                      # the command, within the travel already
@@ -532,6 +534,7 @@ class ParafoilComponent(Component):
         self.x = [float(v) for v in x]
         self.substep_guard = guard
         self.brake = brake
+        self._passthrough = brake is None or brake.config.passthrough
         if brake is not None:
             self._publish()
         else:

@@ -254,6 +254,7 @@ class Phase(IntEnum):
 _HOMING, _ENERGY, _DOWNWIND, _TURN_FINAL = Phase.HOMING, Phase.ENERGY, Phase.DOWNWIND, Phase.TURN_FINAL
 _FINAL, _DIRECT, _LANDED = Phase.FINAL, Phase.DIRECT, Phase.LANDED
 
+
 class GuidanceOutput(NamedTuple):
     psi_cmd: float               # heading command [rad]
     phase: int                   # Phase (WaypointGuidance: index of the active waypoint)

@@ -150,7 +150,8 @@ if not PURE:
         # every other module is compiled as the Python it is: its annotations stay
         # documentation, so that values are checked by the code's own messages and never
         # converted or refused by the compiler
-        typed = [e for e in extensions if e.name.split(".")[-1] in compiled.TYPED or e.sources[0].endswith(".pyx")]
+        typed = [e for e in extensions
+                 if e.name.split(".")[-1] in compiled.TYPED or e.sources[0].endswith(".pyx")]
         plain = [e for e in extensions if e not in typed]
         generated = (cythonize(typed, build_dir="build/cython", quiet=True,
                                compiler_directives={"language_level": 3})

@@ -4,8 +4,9 @@ shadowing its edited source.
 The modules listed here are compiled by Cython at install time (setup.py), each from its own
 Python source, when Cython and a C compiler are there: the `TYPED` ones with their type
 annotations (C doubles), the others as they are (the interpreter's objects, with the call and
-attribute overhead of the per-step code compiled away). The source is the one truth; the binary is an
-optional speed-up of it, and the arithmetic is the same IEEE arithmetic either way.
+attribute overhead of the per-step code compiled away). The source is the one truth; the
+binary is an optional speed-up of it, and the arithmetic is the same IEEE arithmetic either
+way.
 
 Python imports an extension module before a source file of the same name. Each binary is
 therefore stamped at build time with the SHA-256 of the source it was compiled from

@@ -387,10 +387,10 @@ def trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
 
     A straight glide (delta_a = 0) is memoised for the vehicle with its delta_a derivatives
     taken as their signs (`_zero_command_twin`): the equations use each of them only
-    multiplied by delta_a or |delta_a|, exact zeros here, whose sign alone it decides. So
-    vehicles that differ only in those derivatives (a controller's onboard model with a
-    mismatch in them, as a campaign draws it run by run) share one glide, the very numbers
-    each would give on its own.
+    multiplied by delta_a or |delta_a|, exact zeros here, so that a derivative decides no more
+    than the sign of a zero. Vehicles that differ only in those derivatives (a controller's
+    onboard model with a mismatch in them, as a campaign draws it run by run) thus share one
+    glide: the very numbers each would give on its own.
     """
     from .vehicle import default_vehicle
     v = vehicle if vehicle is not None else default_vehicle()
@@ -408,7 +408,8 @@ DELTA_A_DERIVATIVES = ("CL_da", "CD_da", "Cm_da", "CY_da", "Cl_da", "Cn_da")
 def _zero_command_twin(vehicle: Vehicle) -> Vehicle:
     """The vehicle with each delta_a derivative replaced by +-1.0 of its sign (-0.0 -> -1.0):
     at delta_a = 0 its products are the vehicle's own signed zeros (`trim`)."""
-    return replace(vehicle, **{name: math.copysign(1.0, getattr(vehicle, name)) for name in DELTA_A_DERIVATIVES})
+    return replace(vehicle, **{name: math.copysign(1.0, getattr(vehicle, name))
+                               for name in DELTA_A_DERIVATIVES})
 
 
 @functools.lru_cache(maxsize=256)

@@ -78,10 +78,10 @@ def main():
         from parafoil_cosim.orchestration.campaign import CampaignError, load_campaign
         try:
             c = load_campaign(a.campaign)
-            c.factors(a.run)
+            factors = c.factors(a.run)
         except CampaignError as exc:
             sys.exit(f"bench_instructions: {exc}")
-        spec = c.plan(None, "direct", "failed").spec_for(a.run, c.factors(a.run))
+        spec = c.plan(None, "direct", "failed").spec_for(a.run, factors)
         h, what = spec.step, f"campaign {c.name}, run {a.run}"
         models = sorted(set(spec.system.components.values()))
     else:

@@ -521,6 +521,8 @@ class BrakeActuator:
 
     def __init__(self, config: BrakeActuatorConfig | None = None, delta_a0: float = 0.0):
         self.config = config if config is not None else BrakeActuatorConfig()
+        # the (frozen) configuration's, kept for the plant's per-step code
+        self.passthrough = self.config.passthrough
         self._actuator = Actuator(self.config.actuator_config(), delta_a0, name="actuator", quantity="delta_a")
 
     @property

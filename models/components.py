@@ -87,12 +87,13 @@ class _DeclaredOnFirstUse:
 _FLOAT_MAX = sys.float_info.max
 
 
-def _getter(names):
-    """A function dict -> tuple of the values of `names` (operator.itemgetter, always a tuple)."""
-    if len(names) == 1:
-        name = names[0]
-        return lambda d: (d[name],)
-    return itemgetter(*names)
+def tuple_getter(keys):
+    """A function container -> tuple of its items at `keys` (a dict's names, a list's indices):
+    operator.itemgetter, always a tuple."""
+    if len(keys) == 1:
+        key = keys[0]
+        return lambda d: (d[key],)
+    return itemgetter(*keys)
 
 
 def _input_check(cls):
@@ -111,8 +112,8 @@ def _input_check(cls):
     free = tuple(v for v in inputs if v.min is None and v.max is None)
     lo = tuple(-_FLOAT_MAX if v.min is None else v.min for v in bounded)
     hi = tuple(_FLOAT_MAX if v.max is None else v.max for v in bounded)
-    get_bounded = _getter([v.name for v in bounded]) if bounded else (lambda d: ())
-    get_free = _getter([v.name for v in free]) if free else None
+    get_bounded = tuple_getter([v.name for v in bounded]) if bounded else (lambda d: ())
+    get_free = tuple_getter([v.name for v in free]) if free else None
     model = cls.MODEL_NAME
 
     def explain(values, t):
@@ -174,7 +175,7 @@ class Component:
     def output_reader(self, names):
         """A function () -> [the values of `names` now], what `get` returns for each, in one
         call (the direct backend's batched get)."""
-        getter = _getter(tuple(names)) if names else (lambda d: ())
+        getter = tuple_getter(tuple(names)) if names else (lambda d: ())
         return lambda: list(getter(self.values))
 
     def names(self, causality: str) -> list[str]:
@@ -376,7 +377,6 @@ class ParafoilComponent(Component):
         self._integrate, self._rk4_staged, self._joint_outputs = integrate_step, rk4_step_staged, joint_outputs
         self._derived_valid = False
         self.brake = None           # actuators.BrakeActuator, from initialize
-        self._passthrough = True    # its config's passthrough, kept for the per-step code
 
     def brake_config(self, values: dict | None = None):
         """The brake actuator's `actuators.BrakeActuatorConfig` of the parameters (0: none);
@@ -406,7 +406,6 @@ class ParafoilComponent(Component):
         u = self.check_inputs(t0)
         da, ds, wn, we, wd, rho = u
         self.brake = BrakeActuator(brake_config, da)        # on the commanded position
-        self._passthrough = brake_config.passthrough
         if val["start_trimmed"]:
             tr = trim(da, ds, vehicle=vehicle, rho=rho)
             x = tr.state_list(val["x0_n"], val["y0_e"], val["h0"], val["psi0"])
@@ -435,7 +434,7 @@ class ParafoilComponent(Component):
         the brake actuator's position; a pass-through's is the command)."""
         val = self.values
         u = [val[n] for n in self.INPUTS]
-        if not self._passthrough:
+        if not self.brake.passthrough:
             u[0] = self.brake.delta_a
         alpha, beta, V, fn, fe, fd = self._joint_outputs(self.x, u, self.params)
         un, ve, wd = self.x[15], self.x[16], self.x[17]
@@ -470,7 +469,7 @@ class ParafoilComponent(Component):
     def do_step(self, t: float, h: float):
         u = self._check_inputs(self.values, t)      # every input has a range: u, in INPUTS order
         x, params, brake = self.x, self.params, self.brake
-        if self._passthrough:
+        if brake.passthrough:
             n = self.substep_guard.substeps(x, u, params, h, self.values["n_substeps"])
             self.x = self._integrate(x, u, params, t, h, n)
             brake.follow(u[0])                      # the command, within the travel already
@@ -534,7 +533,6 @@ class ParafoilComponent(Component):
         self.x = [float(v) for v in x]
         self.substep_guard = guard
         self.brake = brake
-        self._passthrough = brake is None or brake.config.passthrough
         if brake is not None:
             self._publish()
         else:

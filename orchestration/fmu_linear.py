@@ -325,28 +325,29 @@ class FmuSystem:
         jacobi = s.coupling == "jacobi"
         k0 = self.k
         inst = s.order[0]
+
+        def feed(k, inst, u, src, nc, values):
+            # the unit's connected inputs (from `values`), then its commands, in one set
+            vals = [values[i] for i in src]
+            if nc:
+                vals += command(k, inst, vals)
+            if vals:
+                u.set_inputs(vals)
+
         try:
             for k in range(n):
                 t = self.t0 + (k0 + k) * h
                 if jacobi:
                     snap = list(latest)
                     for inst, u, src, a, b, nc in plan:
-                        vals = [snap[i] for i in src]
-                        if nc:
-                            vals += command(k, inst, vals)
-                        if vals:
-                            u.set_inputs(vals)
+                        feed(k, inst, u, src, nc, snap)
                     for inst, u, src, a, b, nc in plan:
                         u.do_step(t, h)
                     for inst, u, src, a, b, nc in plan:
                         latest[a:b] = u.get_outputs()
                 else:
                     for inst, u, src, a, b, nc in plan:
-                        vals = [latest[i] for i in src]
-                        if nc:
-                            vals += command(k, inst, vals)
-                        if vals:
-                            u.set_inputs(vals)
+                        feed(k, inst, u, src, nc, latest)
                         u.do_step(t, h)
                         latest[a:b] = u.get_outputs()
                 out[k] = [latest[i] for i in rec]

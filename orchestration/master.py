@@ -34,12 +34,12 @@ import shutil
 import sys
 import time as _time
 from dataclasses import dataclass, field
-from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
 
 from .files import PACKAGE_ROOT, ensure_fmus, is_file, package_version, sha256_file, source_hash
+from ..models.components import tuple_getter
 from .runspec import Problem, RunSpec, RunSpecError, component_classes, schedule_value
 
 # The largest communication step for which the sampled-data study of the default controller and
@@ -65,17 +65,6 @@ def fmi_calls():
             mod = None
         _FMI_CALLS.append(mod)
     return _FMI_CALLS[0]
-
-
-def _gather(indices):
-    """A function list -> tuple of the items at `indices` (one C call: operator.itemgetter), or
-    None for no indices."""
-    if not indices:
-        return None
-    if len(indices) == 1:
-        i = indices[0]
-        return lambda values: (values[i],)
-    return itemgetter(*indices)
 
 
 def _address(ctypes, function) -> int:
@@ -638,12 +627,13 @@ class CoSimulation:
             fast_pos = [col_index[f"{inst}.{n}"] for n in fast]
             if every > 1:
                 units[inst].bind_fast(fast)
-            plan.append((units[inst], _gather(self.in_src[inst]), a, b, fast_pos))
+            src = self.in_src[inst]
+            plan.append((units[inst], tuple_getter(src) if src else None, a, b, fast_pos))
         jacobi = system.coupling == "jacobi"
         rec = self.recorder
         rows, times, n_rows = rec.rows, rec.times, rec.n
         calls = fmi_calls()
-        store_row = calls.store_row if calls is not None and type(latest) is list else None
+        store_row = calls.store_row if calls is not None else None
         bar = _progress(n_steps, self.progress)
         stop_reason = "stop time"
         current = system.order[0]

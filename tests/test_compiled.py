@@ -204,16 +204,6 @@ def test_the_recorded_row_from_c_holds_what_numpys_assignment_stores():
         calls.store_row(ours, 0, first * 2, rest)
 
 
-def _plain_source_module(name):
-    """models/<name>.py executed as plain Python (whatever is compiled), as a module of its own."""
-    import importlib.util
-    # a name inside the package, for its relative imports
-    spec = importlib.util.spec_from_file_location(f"{models.__name__}._plain_{name}", MODELS_DIR / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_input_range_sweep_decides_as_pythons_comparisons_compiled_and_plain():
     """`input_ranges.within` and `finite` (the per-step input checks' sweep, compiled with C
     doubles) against Python's own comparisons and math.isfinite, on random values, the ends of
@@ -233,7 +223,7 @@ def test_the_input_range_sweep_decides_as_pythons_comparisons_compiled_and_plain
                                  math.nextafter(a, -math.inf), math.nextafter(b, math.inf)])
                      for a, b in zip(lo, hi))
         cases.append((vals, lo, hi))
-    for module in (input_ranges, _plain_source_module("input_ranges")):
+    for module in (input_ranges, _plain_copy("input_ranges")):
         for vals, lo, hi in cases:
             expected = all(a <= v <= b for v, a, b in zip(vals, lo, hi))
             assert module.within(vals, lo, hi) is expected, (module, vals, lo, hi)

@@ -1,4 +1,4 @@
-"""The few names of Cython's pure-Python mode that `eq4` uses, for when Cython is absent.
+"""The few names of Cython's pure-Python mode that the typed modules use, for when Cython is absent.
 
 The annotations and decorators only carry types for the compiler; uncompiled they are inert.
 """
@@ -17,4 +17,12 @@ def inline(f):
 
 
 def locals(**types):        # noqa: A001 - the name of Cython's decorator
+    return lambda f: f
+
+
+def ccall(f):
+    return f
+
+
+def returns(type_):
     return lambda f: f

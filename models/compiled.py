@@ -30,9 +30,9 @@ import warnings
 from pathlib import Path
 
 # the per-step code of every unit: compiled in this package when the build can
-MODELS = ("eq4", "input_ranges", "errors", "numerics", "atmosphere", "turbulence", "wind", "integrators",
-          "actuators", "controller", "guidance", "sensors", "components", "sensors_component", "parawing",
-          "parawing_component", "parawing_control", "landing_site")
+MODELS = ("eq4", "input_ranges", "errors", "numerics", "dynamics", "atmosphere", "turbulence", "wind",
+          "integrators", "actuators", "controller", "guidance", "sensors", "components", "sensors_component",
+          "parawing", "parawing_component", "parawing_control", "landing_site")
 # of these, the ones written for the compiler: their annotations are C types (the others are
 # compiled as the Python they are, their annotations documentation)
 TYPED = ("eq4", "input_ranges")

@@ -135,6 +135,19 @@ from .dynamics import DELTA_A_MAX, IDX, N_STATES, RHO_RANGE, STATE_NAMES, YawAff
 from .errors import ModelInputError, require_finite, require_range
 from .vehicle import Vehicle
 
+try:
+    import cython
+except ImportError:          # Cython absent at run time (e.g. inside an FMU): plain Python
+    from . import _cython_shim as cython
+
+# the laws' arithmetic below is typed for the compiler (C doubles, libm: the functions Python's
+# math calls, and Python's float modulo and zero-division checks, so the values are the same);
+# uncompiled, the annotations are inert
+if cython.compiled:
+    from cython.cimports.libc.math import cos, expm1, sin
+else:
+    from math import cos, expm1, sin
+
 TWO_PI = 2.0 * math.pi
 COS_PHI_MIN = 1e-3        # |cos phi_p| floor in eq. 29 (canopy banked within 0.06 deg of 90 deg)
 
@@ -187,6 +200,9 @@ def parse_mode(mode) -> ControlMode:
                           + ", ".join(f"{m.value} ({m.name.lower()})" for m in ControlMode))
 
 
+@cython.ccall                   # a C call from the laws below, a Python function to others
+@cython.locals(a=cython.double)
+@cython.returns(cython.double)
 def wrap_angle(a: float) -> float:
     """a wrapped to [-pi, pi)."""
     return (a + math.pi) % TWO_PI - math.pi
@@ -250,11 +266,18 @@ class NDIConfig:
 
 # ----- the laws as pure functions ------------------------------------------------------
 
+@cython.ccall
+@cython.locals(r_cmd=cython.double, r_p=cython.double, omega_r=cython.double, r_cmd_dot=cython.double)
+@cython.returns(cython.double)
 def yaw_rate_law(r_cmd: float, r_p: float, omega_r: float, r_cmd_dot: float = 0.0) -> float:
     """Desired yaw acceleration of the inner loop (eq. 23) [rad/s^2]."""
     return r_cmd_dot + omega_r * (r_cmd - r_p)
 
 
+@cython.ccall
+@cython.locals(psi_cmd=cython.double, psi_p=cython.double, phi_p=cython.double, theta_p=cython.double,
+               q_p=cython.double, omega_psi=cython.double, r_cmd_max=cython.double, psi_dot_d=cython.double,
+               ct=cython.double, cf=cython.double, r_cmd=cython.double)
 def heading_law(psi_cmd: float, psi_p: float, phi_p: float, theta_p: float, q_p: float,
                 omega_psi: float, r_cmd_max: float = math.inf) -> tuple[float, float]:
     """Outer loop: (r_cmd, psi_p_dot_desired) from eq. 28 and the kinematic inversion eq. 29.
@@ -263,11 +286,11 @@ def heading_law(psi_cmd: float, psi_p: float, phi_p: float, theta_p: float, q_p:
     by zero; r_cmd is limited to +-r_cmd_max.
     """
     psi_dot_d = omega_psi * wrap_angle(psi_cmd - psi_p)
-    ct = math.cos(theta_p)
-    cf = math.cos(phi_p)
+    ct = cos(theta_p)
+    cf = cos(phi_p)
     if abs(cf) < COS_PHI_MIN:
         cf = COS_PHI_MIN if cf >= 0.0 else -COS_PHI_MIN
-    r_cmd = (psi_dot_d - q_p * math.sin(phi_p) / ct) * ct / cf
+    r_cmd = (psi_dot_d - q_p * sin(phi_p) / ct) * ct / cf
     if r_cmd > r_cmd_max:
         r_cmd = r_cmd_max
     elif r_cmd < -r_cmd_max:
@@ -295,19 +318,30 @@ def invert_yaw_affine(r_p_dot_desired: float, r0: float, r_odd: float, r_even: f
     When singular (effectiveness |r_odd| - |r_even| below singular_threshold * |b_nominal|,
     or not a number) the result is the proportional fallback r_p_dot_desired / b_nominal.
     """
+    return _new_inversion(_inversion(r_p_dot_desired, r0, r_odd, r_even, b_nominal, singular_threshold))
+
+
+@cython.ccall
+@cython.locals(r_p_dot_desired=cython.double, r0=cython.double, r_odd=cython.double, r_even=cython.double,
+               b_nominal=cython.double, singular_threshold=cython.double, eff=cython.double,
+               need=cython.double, d=cython.double)
+def _inversion(r_p_dot_desired, r0, r_odd, r_even, b_nominal, singular_threshold) -> tuple:
+    """`invert_yaw_affine`'s fields as a plain tuple (the controller's own step)."""
     eff = abs(r_odd) - abs(r_even)
     if not (eff >= singular_threshold * abs(b_nominal)):   # also catches NaN
-        return _new_inversion((r_p_dot_desired / b_nominal, True, eff))
+        return (r_p_dot_desired / b_nominal, True, eff)
     need = r_p_dot_desired - r0
     d = need / (r_odd + r_even)
     if d >= 0.0:
-        return _new_inversion((d, False, eff))
+        return (d, False, eff)
     d = need / (r_odd - r_even)
     if d < 0.0:
-        return _new_inversion((d, False, eff))
-    return _new_inversion((0.0, True, eff))   # unreachable while eff > 0 (monotone map)
+        return (d, False, eff)
+    return (0.0, True, eff)   # unreachable while eff > 0 (monotone map)
 
 
+@cython.ccall
+@cython.locals(delta_a=cython.double, delta_a_max=cython.double)
 def clip_brake(delta_a: float, delta_a_max: float) -> tuple[float, bool]:
     """(clipped delta_a, saturated flag)."""
     if delta_a > delta_a_max:
@@ -408,13 +442,16 @@ STATE_SCHEMA = "ndi_controller/2"
 _OBSERVER_KEYS = ("z", "a", "d_hat", "delta_a")     # the observer's memory after a call
 
 
+@cython.ccall
+@cython.locals(omega_d=cython.double, dt=cython.double, x=cython.double)
+@cython.returns(cython.double)
 def observer_gain(omega_d: float, dt: float) -> float:
     """Discrete observer gain L with 1 - L dt = exp(-omega_d dt): the estimate's error decays
     as in continuous time at any step (omega_d for dt -> 0)."""
     if dt <= 0.0:
         return omega_d
     x = omega_d * dt
-    return -math.expm1(-x) / dt
+    return -expm1(-x) / dt
 
 
 class NDIController:
@@ -614,9 +651,9 @@ class NDIController:
     def _inverted(self, r_dot_target, ya, r_cmd, psi_cmd, psi_dot_d, m, g_out, d_hat, p=None,
                   dt=0.0) -> ControlOutput:
         cfg = self.config
-        inv = invert_yaw_affine(r_dot_target, ya.r0, ya.r_odd, ya.r_even, self.b_nominal,
-                                cfg.singular_threshold)
-        out_da, sat = clip_brake(inv.delta_a, self.delta_max)
+        da, singular, eff = _inversion(r_dot_target, ya.r0, ya.r_odd, ya.r_even, self.b_nominal,
+                                       cfg.singular_threshold)
+        out_da, sat = clip_brake(da, self.delta_max)
         limited = False
         if p is not None:
             # what the reel covers from its predicted position within the step
@@ -625,8 +662,8 @@ class NDIController:
                 out_da, limited = p + step, True
             elif out_da < p - step:
                 out_da, limited = p - step, True
-        return _new_output((out_da, inv.delta_a, r_cmd, float(psi_cmd), r_dot_target + d_hat, psi_dot_d,
-                            sat, inv.singular, inv.effectiveness, m, g_out, d_hat, limited,
+        return _new_output((out_da, da, r_cmd, float(psi_cmd), r_dot_target + d_hat, psi_dot_d,
+                            sat, singular, eff, m, g_out, d_hat, limited,
                             out_da if p is None else p))
 
     # ---- state ------------------------------------------------------------------------

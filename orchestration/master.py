@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import math
 import os
 import platform
 import shutil
@@ -40,7 +41,7 @@ import numpy as np
 
 from .files import PACKAGE_ROOT, ensure_fmus, is_file, package_version, sha256_file, source_hash
 from ..models.components import tuple_getter
-from .runspec import Problem, RunSpec, RunSpecError, component_classes, schedule_value
+from .runspec import Problem, RunSpec, RunSpecError, component_classes, schedule_at, schedule_value
 
 # The largest communication step for which the sampled-data study of the default controller and
 # vehicle (orchestration/linear.py, `Analysis.largest_h`; README, Linear analysis) keeps both
@@ -640,18 +641,24 @@ class CoSimulation:
         wall0 = _time.perf_counter()
         k = 0
         last_sched = [None] * len(sched_items)
+        next_point = -math.inf      # the earliest time a schedule changes its value
         prev = list(latest)
         n_cols = len(columns)
         try:
             for k in range(n_steps):
                 t = t0 + k * h
                 full = every == 1 or (k + 1) % every == 0 or k == n_steps - 1
-                for j, (inst_s, var_s, points) in enumerate(sched_items):
-                    v = schedule_value(points, t)
-                    if v != last_sched[j]:      # piecewise constant: set only on a change
-                        current = inst_s
-                        units[inst_s].set_input(var_s, v)
-                        last_sched[j] = v
+                if t + 1e-12 >= next_point:
+                    # a schedule's next point is reached (or this is the first step)
+                    next_point = math.inf
+                    for j, (inst_s, var_s, points) in enumerate(sched_items):
+                        v, t_next = schedule_at(points, t)
+                        if t_next < next_point:
+                            next_point = t_next
+                        if v != last_sched[j]:      # piecewise constant: set only on a change
+                            current = inst_s
+                            units[inst_s].set_input(var_s, v)
+                            last_sched[j] = v
                 if stop_idx is not None:
                     prev[:] = latest
                 if jacobi:

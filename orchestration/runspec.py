@@ -794,13 +794,19 @@ class RunSpec:
 
 def schedule_value(points, t):
     """Piecewise-constant schedule ((t0, v0), (t1, v1), ...) at time t."""
+    return schedule_at(points, t)[0]
+
+
+def schedule_at(points, t):
+    """(the schedule's value at time t, the time of its next point after t or inf): the value
+    holds while time + 1e-12 stays below that next time (the points' times increase)."""
     v = points[0][1]
     for ti, vi in points:
         if t + 1e-12 >= ti:
             v = vi
         else:
-            break
-    return v
+            return v, ti
+    return v, math.inf
 
 
 def _validate_spec(s: RunSpec) -> dict:

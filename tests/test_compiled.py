@@ -128,6 +128,43 @@ def test_the_typed_guidance_geometry_is_its_python_source_bit_for_bit():
             assert getattr(guidance, f)(*args) == getattr(plain, f)(*args), (f, args)
 
 
+def test_the_typed_control_laws_are_their_python_source_bit_for_bit():
+    """The NDI laws' arithmetic is typed for the compiler (C doubles, libm, Python's float
+    modulo): the compiled functions return the very floats of the source run by the
+    interpreter, over every quadrant of heading error, bank angles through the cos phi floor,
+    singular and regular inversions (NaN effectiveness too), clipped and free brakes, and
+    observer steps down to zero."""
+    import math
+
+    import numpy as np
+
+    from parafoil_cosim.models import controller
+    plain = _plain_copy("controller")
+    assert not compiled.is_compiled(plain)
+    rng = np.random.default_rng(11)
+    nan = math.nan
+    for _ in range(3000):
+        psi_cmd, psi_p = rng.uniform(-20.0, 20.0, 2)
+        phi_p = rng.choice([rng.uniform(-1.6, 1.6), math.pi / 2, -math.pi / 2 + 1e-4, 0.0])
+        theta_p, q_p, r_p, r_cmd, r_dot = rng.normal(0.0, 0.4, 5)
+        r0, r_odd, r_even = rng.choice([nan, 0.0, rng.normal()]), *rng.normal(0.0, 1.5, 2)
+        b, thr = rng.choice([-1.4, 0.3, 2.0]), rng.choice([0.0, 0.05, 0.5])
+        d_max, omega, dt = rng.uniform(0.0, 0.5), rng.uniform(0.0, 50.0), rng.choice([0.0, -1.0, 1e-9, 0.01, 3.0])
+        for f, args in (("wrap_angle", (psi_cmd - psi_p,)),
+                        ("wrap_angle", (rng.choice([-math.pi, math.pi, 3 * math.pi, -0.0, 0.0]),)),
+                        ("heading_law", (psi_cmd, psi_p, phi_p, theta_p, q_p, omega)),
+                        ("heading_law", (psi_cmd, psi_p, phi_p, theta_p, q_p, omega, 0.3)),
+                        ("yaw_rate_law", (r_cmd, r_p, omega, r_dot)),
+                        ("invert_yaw_affine", (r_dot, r0, r_odd, r_even, b, thr)),
+                        ("clip_brake", (r_dot, d_max)),
+                        ("observer_gain", (omega, dt))):
+            ours, theirs = getattr(controller, f)(*args), getattr(plain, f)(*args)
+            assert np.array_equal(np.asarray(ours, dtype=object).astype(float),
+                                  np.asarray(theirs, dtype=object).astype(float), equal_nan=True), (f, args)
+            assert np.signbit(np.asarray(ours, dtype=float)).tolist() == \
+                np.signbit(np.asarray(theirs, dtype=float)).tolist(), (f, args)
+
+
 ORCHESTRATION_DIR = MODELS_DIR.parent / "orchestration"
 
 

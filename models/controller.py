@@ -562,6 +562,9 @@ class NDIController:
         u = _plant_inputs(delta_s, wind_ned, rho)
         return self._evaluate(x, u, m, delta_a, r_cmd, psi_cmd, r_cmd_dot, _check_dt(dt), observer, reel)
 
+    @cython.locals(dt=cython.double, r_p=cython.double, d_hat=cython.double, z=cython.double,
+                   z0=cython.double, a0=cython.double, d0=cython.double, p0=cython.double,
+                   t_run=cython.double, slope=cython.double)
     def _evaluate(self, x, u, m, delta_a, r_cmd, psi_cmd, r_cmd_dot, dt, observer, reel):
         """`evaluate` on checked arguments (`command_checked`)."""
         cfg = self.config

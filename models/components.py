@@ -173,10 +173,10 @@ class Component:
         return self.values[name]
 
     def output_reader(self, names):
-        """A function () -> [the values of `names` now], what `get` returns for each, in one
-        call (the direct backend's batched get)."""
+        """A function () -> the values of `names` now, what `get` returns for each, as a tuple
+        in one call (the direct backend's batched get)."""
         getter = tuple_getter(tuple(names)) if names else (lambda d: ())
-        return lambda: list(getter(self.values))
+        return lambda: getter(self.values)
 
     def names(self, causality: str) -> list[str]:
         return [v.name for v in self.VARIABLES if v.causality == causality]

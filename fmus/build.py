@@ -2,9 +2,9 @@
 
 For every FMU the build stages, in a temporary folder:
 
-* the model package (`models/`, Python files and data) copied as the package
-  ``<prefix>_<tag>``, with the adapter base `fmus/common.py` inside it as
-  ``<prefix>_<tag>.fmu_common``;
+* the model package (`models/`, Python files, data and the compiled modules) copied as the
+  package ``pfc_models_<code tag>``, with the adapter base `fmus/common.py` inside it as
+  ``pfc_models_<code tag>.fmu_common``;
 * the slave template (e.g. `fmus/parafoil9dof.py`) as the module ``<prefix>_<tag>_slave``,
   its ``_BUILD = {...}`` line rewritten to name that package;
 * resources: the vehicle (``vehicle.json``, for the parafoil plant and the controller's
@@ -17,9 +17,16 @@ For every FMU the build stages, in a temporary folder:
   ``python.txt`` (where a user may name another interpreter).
 
 ``tag`` is the first 8 hex digits of a SHA-256 over everything bundled (sources, data,
-vehicle, FMU name, pythonfmu version): two builds share a name only when they bundle
-identical code, so FMUs built from different sources never collide in one interpreter,
-and an FMU never picks up the host's `parafoil_cosim`. pythonfmu then zips it all under
+vehicle, FMU name, pythonfmu version), ``code tag`` the same over the package alone (its
+files, the adapter's text, the pythonfmu version): two FMUs share a name only when they
+bundle identical content, so FMUs built from different sources never collide in one
+interpreter, and an FMU never picks up the host's `parafoil_cosim`. The FMUs of one build
+(or of any builds of the same code) do share their package: in one process it is loaded
+once, by the first of them, and the others use it (each adds its own copy of the package's
+folder to the package's search path, `common.import_package`). One copy of the compiled
+modules then serves the whole system: three copies of the same binaries, one per FMU, cost
+about a fifth more time a step than one (the processor's caches and branch predictors hold
+the code once, not three times). pythonfmu then zips it all under
 ``resources/`` and adds its binaries; the Linux x86_64 one is replaced by the project's own
 (fmus/native/fmi2_python.c, compiled at install: it starts a Python itself in hosts that
 have none and keeps one thread state per host thread), or kept, with a warning, where
@@ -60,7 +67,7 @@ class FmuSpec:
 
     name: str                 # model identifier = slave class name = FMU file stem
     template: str             # slave template, a file in fmus/
-    prefix: str               # bundled package name prefix (lower case, unique per FMU)
+    prefix: str               # the slave module's name prefix (lower case, unique per FMU)
     needs_vehicle: bool = False
     requires: tuple[str, ...] = ()   # modules beyond the standard library imported at run time
     vehicle_kind: str = "parafoil"   # what needs_vehicle bundles: "parafoil" (vehicle.json) or "parawing"
@@ -183,15 +190,30 @@ def bundle_tag(spec: FmuSpec, files: Iterable[tuple[str, bytes]]) -> str:
     """8 hex digits identifying the bundled content."""
     import pythonfmu
 
+    return _digest(f"{spec.name}\0{spec.prefix}\0pythonfmu {pythonfmu.__version__}\0", files)
+
+
+PACKAGE_PREFIX = "pfc_models"     # the bundled model package's name: PACKAGE_PREFIX_<code tag>
+
+
+def package_tag(files: Iterable[tuple[str, bytes]]) -> str:
+    """8 hex digits identifying the bundled model package's content (shared by every FMU
+    that bundles the same)."""
+    import pythonfmu
+
+    return _digest(f"{PACKAGE_PREFIX}\0pythonfmu {pythonfmu.__version__}\0", files)
+
+
+def _digest(header: str, files: Iterable[tuple[str, bytes]]) -> str:
     h = hashlib.sha256()
-    h.update(f"{spec.name}\0{spec.prefix}\0pythonfmu {pythonfmu.__version__}\0".encode())
+    h.update(header.encode())
     for name, data in files:
         h.update(name.encode() + b"\0" + len(data).to_bytes(8, "little") + data)
     return h.hexdigest()[:8]
 
 
 @contextlib.contextmanager
-def _isolated_import_state(prefix: str):
+def _isolated_import_state(*prefixes: str):
     """Undo what pythonfmu's builder leaves behind: sys.path entries and bundled modules."""
     path = list(sys.path)
     modules = set(sys.modules)
@@ -203,7 +225,7 @@ def _isolated_import_state(prefix: str):
         sys.dont_write_bytecode = dont_write
         sys.path[:] = path
         for name in set(sys.modules) - modules:
-            if name.startswith(prefix):
+            if name.startswith(prefixes):
                 del sys.modules[name]
 
 
@@ -263,14 +285,14 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
         resources["vehicle.json"] = vehicle_json(vehicle_file)
         vehicle_name = str(vehicle_file) if vehicle_file is not None else "default"
 
-    files = [("models/" + n, d) for n, d in _package_files(models_dir)]
-    files += [("fmu_common.py", common.encode()), ("template.py", template.encode())]
+    code = [("models/" + n, d) for n, d in _package_files(models_dir)] + [("fmu_common.py", common.encode())]
+    files = code + [("template.py", template.encode())]
     files += sorted(resources.items())
     version = project_version()
     files.append(("version", version.encode()))
     tag = bundle_tag(spec, files)
-    package = f"{spec.prefix}_{tag}"
-    slave_module = f"{package}_slave"
+    package = f"{PACKAGE_PREFIX}_{package_tag(code)}"
+    slave_module = f"{spec.prefix}_{tag}_slave"
     build = {"package": package, "common": f"{package}.fmu_common", "tag": tag, "version": version}
     slave_source = _BUILD_LINE.sub(lambda m: f"_BUILD = {build!r}", template, count=1)
 
@@ -305,7 +327,7 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
         for fname, data in resources.items():
             (stage / fname).write_bytes(data)
             project.append(stage / fname)
-        with _isolated_import_state(spec.prefix):
+        with _isolated_import_state(spec.prefix, package):
             try:
                 built = FmuBuilder.build_FMU(script, dest=dest, project_files=project)
             except Exception as exc:

@@ -1217,9 +1217,15 @@ def component_variables(component_cls, fmi: Optional[dict] = None) -> tuple[Var,
     return tuple(out)
 
 
-def import_package(package: str, modules) -> dict:
+def import_package(package: str, modules, slave_file: Optional[str] = None) -> dict:
     """Import the modules `modules` of `package` now (with what they import) and return every
     module of the package then loaded, by short name.
+
+    The FMUs of one build share their package (fmus/build.py): the first of them imported in
+    a process loads it from its own extraction folder, and that folder may be gone when the
+    next one needs a module the package has not loaded yet. So every FMU adds its own copy of
+    the package's folder (beside its slave module, `slave_file`) to the package's search path:
+    the copies are identical (the package's name is a digest of its content).
 
     An FMU's bundled code must be imported while its extraction folder exists: hosts
     delete the folder after use (fmpy's simulate_fmu does), while the modules stay in
@@ -1231,7 +1237,13 @@ def import_package(package: str, modules) -> dict:
     at every fmi2Instantiate, possibly after the folder the package was imported from is gone.
     """
     import importlib
+    import os
 
+    loaded = sys.modules.get(package)
+    if loaded is not None and slave_file:
+        mine = os.path.join(os.path.dirname(os.path.abspath(slave_file)), package)
+        if os.path.isdir(mine) and mine not in loaded.__path__:
+            loaded.__path__.append(mine)
     importlib.import_module(package)
     for name in modules:
         importlib.import_module(f"{package}.{name}")

@@ -33,7 +33,7 @@ _common = importlib.import_module(_BUILD["common"])
 # every module the FMU uses, now (see import_package): what the host needs follows from these
 models = _common.import_package(_BUILD["package"], ("components", "dynamics", "vehicle", "files", "integrators", "trim", "controller", "guidance",
                                                        "parawing", "parawing_control", "rigid6dof", "actuators",
-                                                       "atmosphere", "landing_site"))
+                                                       "atmosphere", "landing_site"), __file__)
 components = models["components"]
 DefaultExperiment = importlib.import_module("pythonfmu.default_experiment").DefaultExperiment
 

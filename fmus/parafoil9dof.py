@@ -30,7 +30,8 @@ _BUILD = {"package": "parafoil_cosim.models", "common": "parafoil_cosim.fmus.com
 
 _common = importlib.import_module(_BUILD["common"])
 # every module the FMU uses, now (see import_package): what the host needs follows from these
-models = _common.import_package(_BUILD["package"], ("components", "dynamics", "vehicle", "files", "integrators", "trim"))
+models = _common.import_package(_BUILD["package"], ("components", "dynamics", "vehicle", "files", "integrators", "trim"),
+                                 __file__)
 components = models["components"]
 dynamics = models["dynamics"]
 DefaultExperiment = importlib.import_module("pythonfmu.default_experiment").DefaultExperiment

@@ -28,7 +28,7 @@ _common = importlib.import_module(_BUILD["common"])
 # every module the FMU uses, now (see import_package): what the host needs follows from these
 models = _common.import_package(_BUILD["package"], ("components", "parawing_component", "parawing", "rigid6dof",
                                                     "actuators", "atmosphere", "integrators", "numerics",
-                                                    "vehicle", "files"))
+                                                    "vehicle", "files"), __file__)
 DefaultExperiment = importlib.import_module("pythonfmu.default_experiment").DefaultExperiment
 
 _Plant = models["parawing_component"].ParawingComponent

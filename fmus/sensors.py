@@ -28,7 +28,7 @@ _BUILD = {"package": "parafoil_cosim.models", "common": "parafoil_cosim.fmus.com
 _common = importlib.import_module(_BUILD["common"])
 # every module the FMU uses, now (see import_package): what the host needs follows from these
 models = _common.import_package(_BUILD["package"], ("components", "sensors", "sensors_component", "dynamics",
-                                                    "atmosphere", "turbulence", "wind", "files"))
+                                                    "atmosphere", "turbulence", "wind", "files"), __file__)
 _component = models["sensors_component"]
 _dynamics = models["dynamics"]
 DefaultExperiment = importlib.import_module("pythonfmu.default_experiment").DefaultExperiment

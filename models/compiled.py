@@ -98,17 +98,24 @@ class _Guard(importlib.abc.MetaPathFinder):
     `_ExtensionLoader`), the Python source when it is not; other names are left to the
     import system."""
 
-    def __init__(self, package: str, folder: Path, names, compiled_package: str):
-        self.package, self.folder, self.names = package, folder, frozenset(names)
+    def __init__(self, package: str, folders, names, compiled_package: str):
+        self.package, self.folders, self.names = package, folders, frozenset(names)
         self.compiled_package = compiled_package
 
     def find_spec(self, fullname, path=None, target=None):
         package, _, name = fullname.rpartition(".")
         if package != self.package or name not in self.names:
             return None
-        source = self.folder / f"{name}.py"
+        # the first folder of the package's search path that holds the module (the FMUs that
+        # share a package each add their copy of it, and a host may delete the first)
+        for folder in self.folders:
+            source = Path(folder) / f"{name}.py"
+            if source.is_file():
+                break
+        else:
+            return None
         binary = binary_of(source)
-        if binary is None or not source.is_file():
+        if binary is None:
             return None
         if is_current(source):
             loader = _ExtensionLoader(fullname, str(binary), f"{self.compiled_package}.{name}")
@@ -122,10 +129,13 @@ class _Guard(importlib.abc.MetaPathFinder):
         return f"{type(self).__name__}({self.package!r})"
 
 
-def guard(package: str, folder, names, compiled_package: str) -> None:
-    """Install the import guard for `names` of `package` (whose files lie in `folder`; the
-    binaries were compiled as modules of `compiled_package`); once per package name."""
+def guard(package: str, folders, names, compiled_package: str) -> None:
+    """Install the import guard for `names` of `package`, whose files lie in `folders` (the
+    package's own ``__path__``, a list that may grow, or one folder); the binaries were
+    compiled as modules of `compiled_package`. Once per package name."""
     for finder in sys.meta_path:
         if isinstance(finder, _Guard) and finder.package == package:
             return
-    sys.meta_path.insert(0, _Guard(package, Path(folder), names, compiled_package))
+    if not isinstance(folders, list):
+        folders = [folders]
+    sys.meta_path.insert(0, _Guard(package, folders, names, compiled_package))

@@ -2,4 +2,4 @@
 
 from ..models import compiled as _compiled
 
-_compiled.guard(__name__, __path__[0], _compiled.ORCHESTRATION, _compiled.COMPILED_AS["orchestration"])
+_compiled.guard(__name__, __path__, _compiled.ORCHESTRATION, _compiled.COMPILED_AS["orchestration"])

@@ -20,6 +20,7 @@ import math
 import subprocess
 import sys
 import textwrap
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -271,10 +272,17 @@ def test_all_three_fmus_in_one_process_equal_the_direct_backend(built_fmus):
     assert len(fmu.time) == 2001 and fmu.final_time == pytest.approx(20.0)
     np.testing.assert_allclose(fmu.data, direct.data, rtol=1e-12, atol=1e-12)
     assert not fmu_errors(fmu)
-    # each FMU ran its own bundled copy of the model package
-    packages = {m.split(".")[0] for m in sys.modules if m.startswith("pfc_") and m.endswith(".components")}
-    prefixes = {p.rsplit("_", 1)[0] for p in packages}
-    assert {"pfc_parafoil9dof", "pfc_windatmosphere", "pfc_ndicontroller"} <= prefixes
+    # the three FMUs of one build ran one bundled copy of the model package (loaded once in
+    # this process, whichever FMU came first), none of them the host's parafoil_cosim
+    infos = []
+    for model in ("Parafoil9DOF", "WindAtmosphere", "NDIController"):
+        with zipfile.ZipFile(built_fmus[model]) as zf:
+            infos.append(json.loads(zf.read("resources/build_info.json")))
+    assert len({i["package"] for i in infos}) == 1 and len({i["slave_module"] for i in infos}) == 3
+    for i in infos:
+        component = getattr(sys.modules[i["slave_module"]], i["model_identifier"]).COMPONENT
+        assert getattr(sys.modules[i["package"] + ".components"], component.__name__) is component
+        assert getattr(components, component.__name__) is not component
 
 
 def test_landing_in_turbulent_profile_wind_equals_the_direct_backend(built_fmus):

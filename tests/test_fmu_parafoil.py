@@ -17,6 +17,7 @@ import random
 import re
 import shutil
 import struct
+import subprocess
 import sys
 import zipfile
 from ctypes import byref
@@ -299,10 +300,10 @@ def test_archive_bundles_the_model_under_a_build_unique_name(fmu):
         slave = zf.read("resources/slavemodule.txt").decode().strip()
         info = json.loads(zf.read("resources/build_info.json"))
         sources = {n: zf.read(n).decode() for n in names if n.endswith(".py") and "/pythonfmu/" not in n}
-    m = re.fullmatch(r"(pfc_parafoil9dof_[0-9a-f]{8})_slave", slave)
-    assert m, slave
-    package = m.group(1)
-    assert info["package"] == package and info["model_identifier"] == "Parafoil9DOF"
+    assert re.fullmatch(r"pfc_parafoil9dof_[0-9a-f]{8}_slave", slave), slave
+    package = info["package"]
+    assert re.fullmatch(r"pfc_models_[0-9a-f]{8}", package), package
+    assert info["slave_module"] == slave and info["model_identifier"] == "Parafoil9DOF"
     for module in ("__init__", "components", "dynamics", "integrators", "trim", "vehicle", "errors",
                    "fmu_common"):
         assert f"resources/{package}/{module}.py" in names
@@ -491,7 +492,7 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
         h = run(host, 100, names=("h",))[:, 0]
         assert not host.errors()
         slave_name = Path(host.unzip, "resources", "slavemodule.txt").read_text().strip()
-        package = slave_name[: -len("_slave")]
+        package = json.loads(Path(host.unzip, "resources", "build_info.json").read_text())["package"]
         slave = sys.modules[slave_name]
         assert slave.Parafoil9DOF.__module__ == slave_name
         assert slave.Parafoil9DOF.COMPONENT is sys.modules[package + ".components"].ParafoilComponent
@@ -539,6 +540,50 @@ def test_a_python_host_keeps_its_own_path_and_pythonfmu_after_loading_fmus(built
     assert seen["pythonfmu"] == installed
     assert Path(seen["builder"]).parent == Path(installed).parent
     assert seen["resources_on_path"] == []
+
+
+_SHARED_PACKAGE = """
+import json, os, sys
+from fmpy import simulate_fmu
+wind, controller, package = sys.argv[1:4]
+simulate_fmu(wind, stop_time=0.05, output_interval=0.01)     # extracted, run, folder deleted
+pkg = sys.modules[package]
+seen = {"first_path_gone": not any(os.path.isdir(p) for p in pkg.__path__),
+        "controller_before": package + ".controller" in sys.modules}
+r = simulate_fmu(controller, stop_time=0.05, output_interval=0.01)
+seen["controller_after"] = package + ".controller" in sys.modules
+seen["controller_file"] = sys.modules[package + ".controller"].__file__
+seen["delta_a"] = float(r["delta_a"][-1])
+seen["host_modules"] = sorted(m for m in sys.modules if m.startswith("parafoil_cosim"))
+print(json.dumps(seen))
+"""
+
+
+def test_the_fmus_of_a_build_share_one_package_even_after_the_first_ones_folder_is_gone(built_fmus):
+    """All FMUs of one build bundle the same model package under one name (a digest of its
+    content), so a process loads it once. fmpy deletes an FMU's extraction folder after a
+    run: the controller, loaded after the wind FMU's folder has gone, imports the modules the
+    wind did not need (the controller, the guidance, ...) from its own copy, compiled where
+    the host's are, and nothing enters the host's parafoil_cosim names."""
+    from parafoil_cosim.models import compiled, dynamics as host_dynamics
+
+    infos = {}
+    for model in ("WindAtmosphere", "NDIController"):
+        with zipfile.ZipFile(built_fmus[model]) as zf:
+            infos[model] = json.loads(zf.read("resources/build_info.json"))
+    package = infos["WindAtmosphere"]["package"]
+    assert infos["NDIController"]["package"] == package
+    assert infos["NDIController"]["slave_module"] != infos["WindAtmosphere"]["slave_module"]
+    out = subprocess.run([sys.executable, "-c", _SHARED_PACKAGE, str(built_fmus["WindAtmosphere"]),
+                          str(built_fmus["NDIController"]), package], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen["first_path_gone"] and not seen["controller_before"] and seen["controller_after"]
+    assert ("resources" in Path(seen["controller_file"]).parts
+            and (Path(seen["controller_file"]).suffix == ".so") == host_dynamics.COMPILED
+            and compiled.COMPILED_AS["models"] not in seen["controller_file"])
+    assert math.isfinite(seen["delta_a"])
+    assert seen["host_modules"] == []
 
 
 @pytest.mark.filterwarnings("ignore:the compiled module eq4 does not match")

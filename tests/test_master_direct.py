@@ -70,6 +70,21 @@ def test_jacobi_delays_the_command_by_one_step(system):
     assert abs(r_gs[-1] - r_ja[-1]) < 0.01 * abs(r_gs[-1])
 
 
+def test_schedules_hold_each_points_value_from_the_first_step_at_or_after_its_time(system):
+    """Two schedules whose points fall on steps and between them: the value recorded for a
+    step (held over it) is that of the last point at or before the step's start time, each
+    schedule on its own; 1e-12 s of rounding in a step's time does not delay a point."""
+    psi = [(0.0, 0.0), (0.025, 0.1), (0.03, 0.2), (0.1, -0.3), (0.47, 0.4)]
+    r = [(0.0, 0.05), (0.3, -0.05)]
+    res = run(RunSpec(system=system, backend="direct", parameters={"controller": {"mode": 2}},
+                      schedules={"controller.psi_cmd": psi, "controller.r_cmd": r}, stop_time=0.6, step=0.01),
+              progress=False)
+    starts = res.time[1:] - 0.01            # row k holds the step that starts at t_k
+    for name, points in (("controller.psi_cmd", psi), ("controller.r_cmd", r)):
+        expected = [max((p for p in points if p[0] <= t + 1e-9), key=lambda p: p[0])[1] for t in starts]
+        assert res[name][1:].tolist() == expected, name
+
+
 def _doc():
     import tomllib
     from parafoil_cosim.orchestration.system import SYSTEMS_DIR

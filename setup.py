@@ -139,6 +139,14 @@ if not PURE:
                                         optional=True,
                                         # no debug info: the binaries travel inside every FMU
                                         extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
+        # the FMUs' adapter: compiled from its source in fmus/, as the models package's module
+        # `fmu_common` (its name inside the FMUs), stamped beside the binary in models/
+        folder, name = compiled.ADAPTER_SOURCE
+        source = HERE / folder / f"{name}.py"
+        (HERE / "models" / compiled.ADAPTER).with_suffix(compiled.STAMP_SUFFIX).write_text(
+            compiled.source_digest(source) + "\n", encoding="ascii")
+        extensions.append(Extension(f"{compiled.COMPILED_AS['models']}.{compiled.ADAPTER}", [f"{folder}/{name}.py"],
+                                    optional=True, extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
         for name in compiled.ORCHESTRATION_PYX:
             source = HERE / "orchestration" / f"{name}.pyx"
             source.with_suffix(compiled.STAMP_SUFFIX).write_text(compiled.source_digest(source) + "\n",

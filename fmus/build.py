@@ -176,6 +176,22 @@ def _package_files(root: Path) -> list[tuple[str, bytes]]:
     return out
 
 
+def _keep_adapter_binary(adapter: Path) -> bool:
+    """Keep the compiled adapter (models/fmu_common.<ext>, from fmus/common.py) beside the
+    adapter's text in a staged package only where it was compiled from this very text: the
+    FMI 2.0 text of an unedited install. Elsewhere (the FMI 3.0 text, an edited source) the
+    binary and its stamp are dropped and the FMU runs the text as Python, without the import
+    guard's warning in every process that loads it."""
+    from ..models import compiled
+
+    binary = compiled.binary_of(adapter)
+    if binary is not None and compiled.is_current(adapter):
+        return True
+    for path in ([binary] if binary is not None else []) + [adapter.with_suffix(compiled.STAMP_SUFFIX)]:
+        path.unlink(missing_ok=True)
+    return False
+
+
 def project_version() -> str:
     """Version of the installed parafoil-cosim distribution (written into the FMUs)."""
     from importlib import metadata
@@ -321,6 +337,7 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
         stage = Path(tmp)
         shutil.copytree(models_dir, stage / package, ignore=_COPY_IGNORE)
         (stage / package / "fmu_common.py").write_text(common, encoding="utf-8")
+        _keep_adapter_binary(stage / package / "fmu_common.py")
         script = stage / f"{slave_module}.py"
         script.write_text(slave_source, encoding="utf-8")
         project = [stage / package]

@@ -36,6 +36,11 @@ MODELS = ("eq4", "input_ranges", "errors", "numerics", "dynamics", "atmosphere",
 # of these, the ones written for the compiler: their annotations are C types (the others are
 # compiled as the Python they are, their annotations documentation)
 TYPED = ("eq4", "input_ranges")
+# the FMUs' adapter base, fmus/common.py, compiled into this package's folder under the name it
+# has inside every FMU (the build writes its text there as `fmu_common.py`); the FMI 3.0 FMUs
+# carry a text of their own (FMI_VERSION = 3) and run it as Python
+ADAPTER = "fmu_common"
+ADAPTER_SOURCE = ("fmus", "common")
 # the master's stepping loop (orchestration package)
 ORCHESTRATION = ("master",)
 # written for the compiler only (a .pyx, no Python source): the master's FMI calls from C; the

@@ -40,6 +40,21 @@ def test_every_listed_module_runs_from_its_current_binary_where_a_compiler_was_t
         assert compiled.is_compiled(importlib.import_module(f"parafoil_cosim.models.{name}")), name
 
 
+def test_the_fmus_adapter_is_compiled_from_its_source_where_a_compiler_was_there():
+    """fmus/common.py, compiled into the models folder under its name inside the FMUs, and
+    stamped with the digest of the text it was compiled from (the FMI 2.0 FMUs' text)."""
+    if PURE:
+        pytest.skip("PARAFOIL_COSIM_PURE_PYTHON=1: nothing is compiled")
+    if not BUILT and native_build.compiler_command() is None:
+        pytest.skip("no C compiler here")
+    folder, name = compiled.ADAPTER_SOURCE
+    source = MODELS_DIR.parent / folder / f"{name}.py"
+    inside = MODELS_DIR / f"{compiled.ADAPTER}.py"       # where the FMU build writes its text
+    assert compiled.binary_of(inside) is not None
+    assert inside.with_suffix(compiled.STAMP_SUFFIX).read_text(encoding="ascii").strip() == \
+        compiled.source_digest(source)
+
+
 @pytest.mark.skipif(not BUILT, reason="the package is not compiled here")
 def test_a_bundled_copy_imports_its_own_modules_and_leaves_the_hosts_alone(tmp_path):
     """A copy of the package under another name, loaded after the host's modules (as an FMU is

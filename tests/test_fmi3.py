@@ -40,6 +40,11 @@ def test_every_fmi3_fmu_validates_and_carries_the_fmi3_binary(built_fmus3):
             assert f"binaries/x86_64-linux/{model}.so" in names
             assert not [n for n in names if n.startswith(("binaries/linux64", "binaries/win", "sources/"))]
             assert b'fmiVersion="3.0"' in zf.read("modelDescription.xml")
+            # the adapter's FMI 3.0 text is not the one the installed binary was compiled from:
+            # neither that binary nor its stamp travels (the text runs as Python, with no warning)
+            adapter = [n for n in names if "/fmu_common." in n]
+            assert [n.rsplit("/", 1)[1] for n in adapter] == ["fmu_common.py"], adapter
+            assert b"\nFMI_VERSION = 3\n" in zf.read(adapter[0])
 
 
 def _names(deps):

@@ -507,7 +507,7 @@ def test_fmu_runs_the_code_it_was_built_from_not_the_hosts(fmu, monkeypatch):
         # do the other compiled modules
         assert slave.dynamics.COMPILED == host_dynamics.COMPILED
         from parafoil_cosim.models import compiled
-        for mod in (slave.components, bundled_integrators):
+        for mod in (slave.components, bundled_integrators, slave._common):
             assert compiled.is_compiled(mod) == host_dynamics.COMPILED, mod.__file__
     assert w_c == pytest.approx(glide_sink, abs=1e-6)
     assert h[-1] == pytest.approx(1000.0 - w_c * 1.0, abs=1e-6)     # a steady glide for 1 s

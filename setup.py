@@ -145,8 +145,9 @@ if not PURE:
         source = HERE / folder / f"{name}.py"
         (HERE / "models" / compiled.ADAPTER).with_suffix(compiled.STAMP_SUFFIX).write_text(
             compiled.source_digest(source) + "\n", encoding="ascii")
-        extensions.append(Extension(f"{compiled.COMPILED_AS['models']}.{compiled.ADAPTER}", [f"{folder}/{name}.py"],
-                                    optional=True, extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
+        extensions.append(Extension(f"{compiled.COMPILED_AS['models']}.{compiled.ADAPTER}",
+                                    [f"{folder}/{name}.py"], optional=True,
+                                    extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
         for name in compiled.ORCHESTRATION_PYX:
             source = HERE / "orchestration" / f"{name}.pyx"
             source.with_suffix(compiled.STAMP_SUFFIX).write_text(compiled.source_digest(source) + "\n",

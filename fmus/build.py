@@ -24,9 +24,9 @@ interpreter, and an FMU never picks up the host's `parafoil_cosim`. The FMUs of 
 (or of any builds of the same code) do share their package: in one process it is loaded
 once, by the first of them, and the others use it (each adds its own copy of the package's
 folder to the package's search path, `common.import_package`). One copy of the compiled
-modules then serves the whole system: three copies of the same binaries, one per FMU, cost
-about a fifth more time a step than one (the processor's caches and branch predictors hold
-the code once, not three times). pythonfmu then zips it all under
+modules then serves the whole system: a copy per FMU would cost time a step, as the
+processor's caches and branch predictors hold each copy apart (README, Performance).
+pythonfmu then zips it all under
 ``resources/`` and adds its binaries; the Linux x86_64 one is replaced by the project's own
 (fmus/native/fmi2_python.c, compiled at install: it starts a Python itself in hosts that
 have none and keeps one thread state per host thread), or kept, with a warning, where
@@ -176,7 +176,7 @@ def _package_files(root: Path) -> list[tuple[str, bytes]]:
     return out
 
 
-def _keep_adapter_binary(adapter: Path) -> bool:
+def _keep_adapter_binary(adapter: Path) -> None:
     """Keep the compiled adapter (models/fmu_common.<ext>, from fmus/common.py) beside the
     adapter's text in a staged package only where it was compiled from this very text: the
     FMI 2.0 text of an unedited install. Elsewhere (the FMI 3.0 text, an edited source) the
@@ -186,10 +186,9 @@ def _keep_adapter_binary(adapter: Path) -> bool:
 
     binary = compiled.binary_of(adapter)
     if binary is not None and compiled.is_current(adapter):
-        return True
+        return
     for path in ([binary] if binary is not None else []) + [adapter.with_suffix(compiled.STAMP_SUFFIX)]:
         path.unlink(missing_ok=True)
-    return False
 
 
 def project_version() -> str:
@@ -301,7 +300,8 @@ def build_fmu(name: str, out_dir, *, vehicle_file=None, models_dir=None, validat
         resources["vehicle.json"] = vehicle_json(vehicle_file)
         vehicle_name = str(vehicle_file) if vehicle_file is not None else "default"
 
-    code = [("models/" + n, d) for n, d in _package_files(models_dir)] + [("fmu_common.py", common.encode())]
+    code = [("models/" + n, d) for n, d in _package_files(models_dir)]
+    code.append(("fmu_common.py", common.encode()))
     files = code + [("template.py", template.encode())]
     files += sorted(resources.items())
     version = project_version()

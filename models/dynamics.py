@@ -53,11 +53,11 @@ import functools
 import importlib.util
 import math
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
 from . import eq4 as _eq4
 from .errors import ModelInputError
+from .files import package_file
 from .numerics import inv, matmul, natural_cubic_spline
 from .vehicle import Vehicle
 
@@ -161,9 +161,7 @@ def model_params(vehicle: Vehicle) -> ModelParams:
 
 def _load_core(number_type: str):
     """A fresh plain-Python module object of `eq4` for one number type."""
-    path = Path(_eq4.__file__)
-    if path.suffix != ".py":           # the compiled module: its source lies beside it
-        path = path.with_name("eq4.py")
+    path = package_file(__package__, "eq4.py")    # the source, also beside a compiled module
     spec = importlib.util.spec_from_file_location(f"{__package__}._eq4_{number_type}", path)
     mod = importlib.util.module_from_spec(spec)
     mod.NUMBER_TYPE = number_type

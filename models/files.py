@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import stat
+import sys
 from pathlib import Path
 
 from .errors import ModelInputError
@@ -77,3 +78,17 @@ def read_small_text(path, what: str, max_bytes: int, error=ModelInputError, enco
     except UnicodeDecodeError as exc:
         raise error(f"{what} {str(path)!r} is not {encoding.upper().replace('-SIG', '')} text "
                     f"(byte {exc.start})") from None
+
+
+def package_file(package: str, *parts: str) -> Path:
+    """A file of the package `package` (its path inside the package's folder, `parts`), from the
+    first folder on the package's search path that holds it. The FMUs of one build share their
+    package, each adding its own copy's folder to that path (fmus/build.py); a host may have
+    deleted the folder of the FMU that loaded it first. Where no folder holds the file, its path
+    in the first one (for the reader's message)."""
+    folders = list(getattr(sys.modules.get(package), "__path__", None) or ())
+    for folder in folders:
+        candidate = Path(folder, *parts)
+        if candidate.is_file():
+            return candidate
+    return Path(folders[0] if folders else ".", *parts)

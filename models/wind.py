@@ -61,7 +61,7 @@ from typing import NamedTuple
 
 from .atmosphere import Z_MAX, air_at_height, standard_air
 from .errors import ModelInputError, require_finite
-from .files import MIB, read_small_text
+from .files import MIB, package_file, read_small_text
 from .turbulence import FT, SEVERITY_W20, DrydenTurbulence, validate_seed
 
 Z0_TERMINAL = 0.15 * FT  # m, MIL-F-8785C surface roughness for terminal flight phases
@@ -245,8 +245,8 @@ def nasa_profile(name):
     """(heights m, speeds m/s) of the reconstructed NASA study profile 'A'..'D'."""
     if name not in ("A", "B", "C", "D"):
         raise ModelInputError(f"NASA wind profile {name!r} does not exist; expected 'A', 'B', 'C' or 'D'")
-    rows = _read_csv_table(NASA_PROFILE_FILE, ("height_m", "A_m_s", "B_m_s", "C_m_s", "D_m_s"),
-                           "NASA wind profile file")
+    rows = _read_csv_table(package_file(__package__, "data", NASA_PROFILE_FILE.name),
+                           ("height_m", "A_m_s", "B_m_s", "C_m_s", "D_m_s"), "NASA wind profile file")
     return tuple(v["height_m"] for _, v in rows), tuple(v[f"{name}_m_s"] for _, v in rows)
 
 

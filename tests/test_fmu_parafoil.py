@@ -545,45 +545,54 @@ def test_a_python_host_keeps_its_own_path_and_pythonfmu_after_loading_fmus(built
 _SHARED_PACKAGE = """
 import json, os, sys
 from fmpy import simulate_fmu
-wind, controller, package = sys.argv[1:4]
-simulate_fmu(wind, stop_time=0.05, output_interval=0.01)     # extracted, run, folder deleted
+first, second, package = sys.argv[1:4]
+start = json.loads(sys.argv[4])
+simulate_fmu(first, stop_time=0.05, output_interval=0.01)      # extracted, run, folder deleted
 pkg = sys.modules[package]
 seen = {"first_path_gone": not any(os.path.isdir(p) for p in pkg.__path__),
-        "controller_before": package + ".controller" in sys.modules}
-r = simulate_fmu(controller, stop_time=0.05, output_interval=0.01)
-seen["controller_after"] = package + ".controller" in sys.modules
-seen["controller_file"] = sys.modules[package + ".controller"].__file__
-seen["delta_a"] = float(r["delta_a"][-1])
+        "before": sorted(m for m in sys.modules if m.startswith(package + "."))}
+r = simulate_fmu(second, stop_time=0.05, output_interval=0.01, start_values=start)
+seen["after"] = {m: sys.modules[m].__file__ for m in sys.modules if m.startswith(package + ".")}
+seen["last"] = {name: float(r[name][-1]) for name in r.dtype.names}
 seen["host_modules"] = sorted(m for m in sys.modules if m.startswith("parafoil_cosim"))
 print(json.dumps(seen))
 """
 
 
-def test_the_fmus_of_a_build_share_one_package_even_after_the_first_ones_folder_is_gone(built_fmus):
+@pytest.mark.parametrize("first, second, start, needs", [
+    # the controller needs modules the wind did not load (the controller, the guidance, ...)
+    ("WindAtmosphere", "NDIController", {}, "controller"),
+    # the wind reads the NASA profiles, package data, after the sensors loaded its module
+    ("Sensors", "WindAtmosphere", {"profile": "B"}, "wind"),
+])
+def test_the_fmus_of_a_build_share_one_package_even_after_the_first_ones_folder_is_gone(
+        built_fmus, first, second, start, needs):
     """All FMUs of one build bundle the same model package under one name (a digest of its
     content), so a process loads it once. fmpy deletes an FMU's extraction folder after a
-    run: the controller, loaded after the wind FMU's folder has gone, imports the modules the
-    wind did not need (the controller, the guidance, ...) from its own copy, compiled where
-    the host's are, and nothing enters the host's parafoil_cosim names."""
-    from parafoil_cosim.models import compiled, dynamics as host_dynamics
+    run; the FMU loaded next imports what the first did not need from its own copy of the
+    package, compiled where the host's modules are, reads the package's data from it, and
+    nothing enters the host's parafoil_cosim names."""
+    from parafoil_cosim.models import dynamics as host_dynamics
 
     infos = {}
-    for model in ("WindAtmosphere", "NDIController"):
+    for model in (first, second):
         with zipfile.ZipFile(built_fmus[model]) as zf:
             infos[model] = json.loads(zf.read("resources/build_info.json"))
-    package = infos["WindAtmosphere"]["package"]
-    assert infos["NDIController"]["package"] == package
-    assert infos["NDIController"]["slave_module"] != infos["WindAtmosphere"]["slave_module"]
-    out = subprocess.run([sys.executable, "-c", _SHARED_PACKAGE, str(built_fmus["WindAtmosphere"]),
-                          str(built_fmus["NDIController"]), package], capture_output=True, text=True)
+    package = infos[first]["package"]
+    assert infos[second]["package"] == package and infos[first]["slave_module"] != infos[second]["slave_module"]
+    out = subprocess.run([sys.executable, "-c", _SHARED_PACKAGE, str(built_fmus[first]), str(built_fmus[second]),
+                          package, json.dumps(start)], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     seen = json.loads(out.stdout.strip().splitlines()[-1])
-    assert seen["first_path_gone"] and not seen["controller_before"] and seen["controller_after"]
-    assert ("resources" in Path(seen["controller_file"]).parts
-            and (Path(seen["controller_file"]).suffix == ".so") == host_dynamics.COMPILED
-            and compiled.COMPILED_AS["models"] not in seen["controller_file"])
-    assert math.isfinite(seen["delta_a"])
+    module = f"{package}.{needs}"
+    assert seen["first_path_gone"] and module in seen["after"]
+    assert (module in seen["before"]) == (needs == "wind")
+    assert all("resources" in Path(f).parts for f in seen["after"].values() if f)
+    assert (Path(seen["after"][module]).suffix == ".so") == host_dynamics.COMPILED
+    assert all(math.isfinite(v) for v in seen["last"].values())
     assert seen["host_modules"] == []
+    if needs == "wind":          # profile B: a wind from the NASA table, not the calm default
+        assert math.hypot(seen["last"]["wind_n"], seen["last"]["wind_e"]) > 1.0
 
 
 @pytest.mark.filterwarnings("ignore:the compiled module eq4 does not match")

@@ -112,3 +112,24 @@ def test_through_the_fmus_a_device_fails_initialization_naming_it(built_fmus, mo
             host.fmu.exitInitializationMode()
         assert exc.value.status == FMI_ERROR
         assert any("'/dev/zero' is a character device" in m for m in host.errors()), host.errors()
+
+
+def test_a_package_file_is_found_in_the_first_folder_of_the_package_path_that_holds_it(tmp_path, monkeypatch):
+    """The FMUs of a build share one package, each adding its copy's folder to the package's
+    path; the folder it was first imported from may be gone. A package file then comes from
+    the first folder that still holds it, and where none does, the message names its place in
+    the first folder."""
+    import sys
+    import types
+
+    gone, second, third = tmp_path / "gone" / "pkg", tmp_path / "b" / "pkg", tmp_path / "c" / "pkg"
+    for folder in (second, third):
+        (folder / "data").mkdir(parents=True)
+        (folder / "data" / "table.csv").write_text(folder.parent.name)
+    pkg = types.ModuleType("pfc_models_test")
+    pkg.__path__ = [str(gone), str(second), str(third)]
+    monkeypatch.setitem(sys.modules, "pfc_models_test", pkg)
+    assert files.package_file("pfc_models_test", "data", "table.csv") == second / "data" / "table.csv"
+    assert files.package_file("pfc_models_test", "data", "other.csv") == gone / "data" / "other.csv"
+    # the installed package: its one folder
+    assert files.package_file("parafoil_cosim.models", "data", wind.NASA_PROFILE_FILE.name) == wind.NASA_PROFILE_FILE

@@ -99,6 +99,7 @@ from typing import Any, Callable, Mapping
 from . import rigid6dof as r6
 from .atmosphere import atmosphere
 from .errors import ModelInputError, VehicleFileError, require_finite
+from .files import package_file
 from .numerics import LinAlgError, least_squares_lm
 from .vehicle import finite_number, get_field, read_vehicle_document, unit_entry
 
@@ -937,6 +938,9 @@ def load_parawing(path: str | Path | None = None, configuration: str | None = No
         path = PARAWING40_FILE
     elif str(path) in VEHICLE_FILES:
         path = VEHICLE_FILES[str(path)]
+    if Path(path) in VEHICLE_FILES.values():
+        # a shipped file, from whichever copy of the package still holds it (files.package_file)
+        path = package_file(__package__, "data", Path(path).name)
     p = Path(path)
     doc = read_vehicle_document(p)
     try:

@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 from .apparent_mass import ApparentMass, lissaman_brown_per_rho
 from .errors import VehicleFileError
-from .files import MIB, read_small_text
+from .files import MIB, package_file, read_small_text
 from .numerics import eigvalsh
 
 
@@ -352,7 +352,8 @@ def read_vehicle_document(path: str | Path) -> dict:
 
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
     """Load and validate a vehicle file (TOML or JSON; the default vehicle when path is None)."""
-    p = Path(path) if path is not None else DEFAULT_VEHICLE_FILE
+    # the shipped file from whichever copy of the package still holds it (files.package_file)
+    p = Path(path) if path is not None else package_file(__package__, "data", DEFAULT_VEHICLE_FILE.name)
     doc = read_vehicle_document(p)
     try:
         return vehicle_from_dict(doc)

@@ -6,7 +6,7 @@
 * `parafoil9dof`, `wind_atmosphere`, `ndi_controller`: the three slave templates
   (Parafoil9DOF, WindAtmosphere, NDIController), each a few lines over its component.
 * `build`: `build_fmus(out_dir, names=None)`; bundles the model package into each FMU
-  under a name unique to the FMU and its content.
+  under a name of its own (a digest of its code: the FMUs of a build share it).
 * `host_env`: the environment (LD_PRELOAD of libpython, PYTHONHOME, PYTHONPATH) a C/C++
   FMI importer needs for these FMUs.
 """

@@ -63,7 +63,7 @@ modelDescription is FMI 3.0's (`_fmi3_xml`), and the independent variable time h
 reference after the variables.
 
 This module imports only the standard library and pythonfmu: the build bundles it
-into each FMU under a name unique to the FMU and build.
+into each FMU's model package, under that package's name.
 """
 
 from __future__ import annotations

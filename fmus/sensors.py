@@ -15,8 +15,9 @@ initialization each measured state is its input, the estimates the true wind and
 with the forecast or in-flight estimator, the forecast (which depends on the parameters).
 
 The build (fmus/build.py) copies this file into the FMU under a unique module name and
-rewrites the `_BUILD` line so that the model package, bundled under a name unique to the FMU
-and build, is imported instead of the installed `parafoil_cosim`.
+rewrites the `_BUILD` line so that the model package, bundled under a name of its own (a digest
+of its code, shared by the FMUs of a build), is imported instead of the installed
+`parafoil_cosim`.
 """
 
 from __future__ import annotations

@@ -128,33 +128,25 @@ if not PURE:
         cythonize = None
     if cythonize is not None:
         compiled, modules = _compiled_modules()
-        extensions = []
-        for folder, name in modules:
-            source = HERE / folder / f"{name}.py"
-            # the binary is used only while its source still has this content
-            # (models/compiled.py): an edited source is never shadowed by a stale binary
-            source.with_suffix(compiled.STAMP_SUFFIX).write_text(compiled.source_digest(source) + "\n",
-                                                                 encoding="ascii")
-            extensions.append(Extension(f"{compiled.COMPILED_AS[folder]}.{name}", [f"{folder}/{name}.py"],
-                                        optional=True,
-                                        # no debug info: the binaries travel inside every FMU
-                                        extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
-        # the FMUs' adapter: compiled from its source in fmus/, as the models package's module
-        # `fmu_common` (its name inside the FMUs), stamped beside the binary in models/
+
+        def stamped_extension(package_folder: str, module: str, source: str):
+            """The module `module` of the package folder `package_folder`, compiled from `source`
+            (a path from the repository root), and its stamp beside the binary: the binary is used
+            only while the text it is loaded beside still has this content (models/compiled.py),
+            so an edited source is never shadowed by a stale binary."""
+            stamp = (HERE / package_folder / module).with_suffix(compiled.STAMP_SUFFIX)
+            stamp.write_text(compiled.source_digest(HERE / source) + "\n", encoding="ascii")
+            return Extension(f"{compiled.COMPILED_AS[package_folder]}.{module}", [source], optional=True,
+                             # no debug info: the binaries travel inside every FMU
+                             extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"])
+
+        extensions = [stamped_extension(folder, name, f"{folder}/{name}.py") for folder, name in modules]
+        # the FMUs' adapter: compiled from its source in fmus/ as the models package's module
+        # `fmu_common` (its name inside the FMUs), stamped with that source beside the binary
         folder, name = compiled.ADAPTER_SOURCE
-        source = HERE / folder / f"{name}.py"
-        (HERE / "models" / compiled.ADAPTER).with_suffix(compiled.STAMP_SUFFIX).write_text(
-            compiled.source_digest(source) + "\n", encoding="ascii")
-        extensions.append(Extension(f"{compiled.COMPILED_AS['models']}.{compiled.ADAPTER}",
-                                    [f"{folder}/{name}.py"], optional=True,
-                                    extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
-        for name in compiled.ORCHESTRATION_PYX:
-            source = HERE / "orchestration" / f"{name}.pyx"
-            source.with_suffix(compiled.STAMP_SUFFIX).write_text(compiled.source_digest(source) + "\n",
-                                                                 encoding="ascii")
-            extensions.append(Extension(f"{compiled.COMPILED_AS['orchestration']}.{name}",
-                                        [f"orchestration/{name}.pyx"], optional=True,
-                                        extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"]))
+        extensions.append(stamped_extension("models", compiled.ADAPTER, f"{folder}/{name}.py"))
+        extensions += [stamped_extension("orchestration", name, f"orchestration/{name}.pyx")
+                       for name in compiled.ORCHESTRATION_PYX]
         # eq4 and input_ranges are written for the compiler (their annotations are C types);
         # every other module is compiled as the Python it is: its annotations stay
         # documentation, so that values are checked by the code's own messages and never

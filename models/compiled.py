@@ -74,6 +74,16 @@ def binary_of(source: Path) -> Path | None:
     return None
 
 
+def first_holding(folders, *parts: str) -> Path | None:
+    """The file `parts` (a path inside a package's folder) in the first of `folders` (a
+    package's search path) that holds it, or None."""
+    for folder in folders:
+        candidate = Path(folder, *parts)
+        if candidate.is_file():
+            return candidate
+    return None
+
+
 def is_compiled(module) -> bool:
     """Whether an imported module runs from its binary (not from its Python source)."""
     return Path(getattr(module, "__file__", "") or "").suffix not in (".py", ".pyc", "")
@@ -111,13 +121,10 @@ class _Guard(importlib.abc.MetaPathFinder):
         package, _, name = fullname.rpartition(".")
         if package != self.package or name not in self.names:
             return None
-        # the first folder of the package's search path that holds the module (the FMUs that
-        # share a package each add their copy of it, and a host may delete the first)
-        for folder in self.folders:
-            source = Path(folder) / f"{name}.py"
-            if source.is_file():
-                break
-        else:
+        # from the package's search path (the FMUs that share a package each add their copy of
+        # it, and a host may delete the first)
+        source = first_holding(self.folders, f"{name}.py")
+        if source is None:
             return None
         binary = binary_of(source)
         if binary is None:

@@ -16,6 +16,7 @@ import stat
 import sys
 from pathlib import Path
 
+from .compiled import first_holding
 from .errors import ModelInputError
 
 KIB = 1024
@@ -87,8 +88,5 @@ def package_file(package: str, *parts: str) -> Path:
     deleted the folder of the FMU that loaded it first. Where no folder holds the file, its path
     in the first one (for the reader's message)."""
     folders = list(getattr(sys.modules.get(package), "__path__", None) or ())
-    for folder in folders:
-        candidate = Path(folder, *parts)
-        if candidate.is_file():
-            return candidate
-    return Path(folders[0] if folders else ".", *parts)
+    found = first_holding(folders, *parts)
+    return found if found is not None else Path(folders[0] if folders else ".", *parts)

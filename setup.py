@@ -7,6 +7,12 @@
   build copies into every FMU: it lets C/C++ hosts load the FMUs with no Python environment
   prepared.
 
+Where the C compiler is GCC, the per-step modules are compiled with profile-guided
+optimisation: compiled instrumented first, profiled on the flights of
+`orchestration/profile_flights.py`, then compiled again with the counts. Without GCC, or
+where the flights fail, or with PARAFOIL_COSIM_NO_PROFILE=1, they are compiled once, without a
+profile (the build says which).
+
 Everything else is declared in pyproject.toml. If Cython or a C compiler is missing, or
 PARAFOIL_COSIM_PURE_PYTHON=1 is set, the package installs and runs as plain Python, and the
 FMU build falls back to pythonfmu's prebuilt binary (it says so).
@@ -15,6 +21,12 @@ FMU build falls back to pythonfmu's prebuilt binary (it says so).
 import importlib.machinery
 import importlib.util
 import os
+import shlex
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
 from pathlib import Path
 
 from setuptools import Distribution, Extension, setup
@@ -22,6 +34,8 @@ from setuptools.command.build_ext import build_ext
 
 HERE = Path(__file__).resolve().parent
 PURE = os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") in ("1", "true", "yes")
+NO_PROFILE = os.environ.get("PARAFOIL_COSIM_NO_PROFILE", "") in ("1", "true", "yes")
+OPTIMIZE = [] if os.name == "nt" else ["-O2", "-g0"]      # no debug info: the binaries travel inside every FMU
 
 
 def _native_build():
@@ -49,15 +63,61 @@ class BuildExt(build_ext):
             print(f"warning: {ext.name} was not compiled ({type(exc).__name__}: {exc}); it runs as "
                   f"plain Python")
 
-    def run(self):
+    def _compile(self) -> bool:
+        """Build the extensions; False (each disowned, so that they run as plain Python) when
+        the build as a whole fails."""
         try:
             super().run()
+            return True
         except Exception as exc:  # noqa: BLE001 - e.g. no compiler at all (not a CompileError)
             # the modules run as plain Python without it (models/compiled.py)
             for ext in self.extensions:
                 _disown(ext.name, [Path(self.get_ext_fullpath(ext.name))], [Path(self.build_lib)])
             print(f"warning: the compiled modules were not built ({type(exc).__name__}: {exc}); "
                   f"they run as plain Python")
+            return False
+
+    def _compile_profiled(self, guided) -> None:
+        """Profile-guided optimisation of the extensions `guided` (the others are compiled
+        once, as usual): compile them instrumented, fly the profile flights on them, compile
+        them again with the counts; without counts (the flights failed), again without."""
+        compiler, force = self.compiler, self.force     # what run() turns into a compiler object
+        with tempfile.TemporaryDirectory(prefix="pfc-profile-") as counts:
+            self.force = True               # an up-to-date binary is not instrumented
+            for ext in guided:
+                ext.extra_compile_args = OPTIMIZE + ["-fprofile-generate", f"-fprofile-dir={counts}",
+                                                     "-fprofile-update=single"]
+                ext.extra_link_args = ["-fprofile-generate"]
+            if not self._compile():
+                return
+            root = _importable_root(self, counts)
+            started = time.perf_counter()
+            failure = _fly_profile_flights(root, counts)
+            flown = time.perf_counter() - started
+            for ext in guided:
+                ext.extra_compile_args = OPTIMIZE + ([] if failure else [
+                    "-fprofile-use", f"-fprofile-dir={counts}", "-fprofile-correction", "-Wno-missing-profile"])
+                ext.extra_link_args = []
+            # compile them again (their sources have not changed), and only them
+            everything, self.extensions, self.compiler = self.extensions, guided, compiler
+            try:
+                if not self._compile():
+                    return
+            finally:
+                self.extensions, self.force = everything, force
+            if failure:
+                print(f"warning: the compiled modules are not profile-guided: the profile flights failed "
+                      f"({failure}); they are compiled without a profile")
+            else:
+                print(f"compiled {len(guided)} modules with profile-guided optimisation (profile flights: "
+                      f"{flown:.0f} s)")
+
+    def run(self):
+        guided = [] if NO_PROFILE else _profiled_extensions(self.extensions)
+        if guided:
+            self._compile_profiled(guided)
+        else:
+            self._compile()
         if PURE:
             return
         if self.inplace:
@@ -87,6 +147,65 @@ def _disown(ext_name: str, binaries, build_libs=()) -> None:
     stamps += [Path(lib) / "parafoil_cosim" / folder / f"{name}.compiled-from" for lib in build_libs]
     for path in list(binaries) + stamps:
         path.unlink(missing_ok=True)
+
+
+def _compiler_is_gcc() -> bool:
+    """Whether the C compiler the build uses (CC, else Python's own) is GCC: its profile flags
+    are the ones this build passes."""
+    cc = shlex.split(os.environ.get("CC") or sysconfig.get_config_var("CC") or "cc")
+    try:
+        banner = subprocess.run(cc[:1] + ["--version"], capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return "Free Software Foundation" in banner and "clang" not in banner.lower()
+
+
+def _profiled_extensions(extensions) -> list:
+    """The extensions compiled with a profile (models/compiled.py's PROFILED), where the
+    compiler is GCC; none elsewhere."""
+    if os.name == "nt" or not extensions:
+        return []
+    compiled, _ = _compiled_modules()
+    guided = [e for e in extensions if e.name.split(".")[-1] in compiled.PROFILED]
+    if guided and not _compiler_is_gcc():
+        print("note: the compiler is not GCC: the compiled modules are compiled without a profile")
+        return []
+    return guided
+
+
+def _importable_root(cmd, scratch: str) -> str:
+    """A folder from which `parafoil_cosim` imports as just built: the build folder, or for an
+    in-place build a link to this tree."""
+    if not cmd.inplace:
+        return str(Path(cmd.build_lib).resolve())
+    root = Path(scratch) / "importable"
+    root.mkdir()
+    (root / "parafoil_cosim").symlink_to(HERE, target_is_directory=True)
+    return str(root)
+
+
+def _fly_profile_flights(root: str, counts: str) -> str:
+    """Fly orchestration/profile_flights.py on the instrumented binaries, in as many processes
+    as there are processors (at most two); '' when all of them succeeded, else what failed."""
+    workers = max(1, min(2, os.cpu_count() or 1))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p]),
+               OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MPLBACKEND="Agg")
+    command = [sys.executable, "-m", "parafoil_cosim.orchestration.profile_flights"]
+    procs = [subprocess.Popen(command + [str(i), str(workers)], cwd=counts, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True) for i in range(workers)]
+    failures = []
+    for p in procs:
+        try:
+            _, err = p.communicate(timeout=1200)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            _, err = p.communicate()
+            failures.append("a process took longer than 1200 s")
+            continue
+        if p.returncode != 0:
+            last = (err or "").strip().splitlines()[-1:] or [f"exit code {p.returncode}"]
+            failures.append(last[0])
+    return "; ".join(failures)
 
 
 def _compiled_modules():
@@ -137,8 +256,7 @@ if not PURE:
             stamp = (HERE / package_folder / module).with_suffix(compiled.STAMP_SUFFIX)
             stamp.write_text(compiled.source_digest(HERE / source) + "\n", encoding="ascii")
             return Extension(f"{compiled.COMPILED_AS[package_folder]}.{module}", [source], optional=True,
-                             # no debug info: the binaries travel inside every FMU
-                             extra_compile_args=[] if os.name == "nt" else ["-O2", "-g0"])
+                             extra_compile_args=list(OPTIMIZE))
 
         extensions = [stamped_extension(folder, name, f"{folder}/{name}.py") for folder, name in modules]
         # the FMUs' adapter: compiled from its source in fmus/ as the models package's module

@@ -46,6 +46,10 @@ ORCHESTRATION = ("master",)
 # written for the compiler only (a .pyx, no Python source): the master's FMI calls from C; the
 # master uses it only while it is current, else its ctypes calls
 ORCHESTRATION_PYX = ("fmi_calls",)
+# compiled with profile-guided optimisation where the compiler is GCC (setup.py), profiled on the
+# flights of orchestration/profile_flights.py, which run these modules on the direct backend (the
+# FMU adapter and the master's FMI calls do not run there: they are compiled without a profile)
+PROFILED = MODELS + ORCHESTRATION
 
 STAMP_SUFFIX = ".compiled-from"
 # the packages the binaries are compiled as (setup.py)

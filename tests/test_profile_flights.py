@@ -1,0 +1,61 @@
+"""The flights the build profiles the compiled modules on (orchestration/profile_flights.py).
+
+Code they never reach is compiled as cold (optimised for size, several tens of per cent slower),
+so they must reach every unit kind and mode the built-in scenarios fly; and a flight that fails
+makes the build fall back to binaries without a profile, so every one of them must fly.
+"""
+
+import subprocess
+import sys
+
+import pytest
+
+from parafoil_cosim.orchestration import profile_flights
+from parafoil_cosim.orchestration.scenarios import builtin_scenarios, load_scenario
+
+
+def _specs():
+    out = []
+    for name, values in profile_flights.FLIGHTS:
+        spec = load_scenario(name)
+        if spec.variants:
+            spec = spec.runs()[0]
+        out.append(spec.with_overrides(values=values, backend="direct"))
+    return out
+
+
+def test_flights_reach_every_unit_kind_and_mode_of_the_builtin_scenarios():
+    specs = _specs()
+    flown = {kind for s in specs for kind in s.system.components.values()}
+    builtin = {kind for name in builtin_scenarios() for kind in load_scenario(name).system.components.values()}
+    assert builtin <= flown, f"no profile flight steps {sorted(builtin - flown)}"
+
+    def values(instance, name):
+        return {s.parameters.get(instance, {}).get(name) for s in specs}
+
+    # every control mode of the NDI controller: open loop, yaw rate, heading, guidance
+    assert {0, 1, 2, 3} <= values("controller", "mode")
+    # the landing guidance with and without the sensor unit's errors
+    assert {"ideal", "typical"} <= values("sensors", "suite")
+    # the brake actuator's lag, and the turbulence filters
+    assert any(v for v in values("parafoil", "brake_time_constant") if v)
+    assert values("wind", "turbulence") - {None, "none"}
+    # both plants in closed loop with the landing guidance
+    guided = {s.system.components["parafoil"] for s in specs if s.parameters["controller"].get("mode") == 3}
+    assert guided == {"Parafoil9DOF", "Parawing6DOF"}
+
+
+@pytest.mark.parametrize("args", [["1"], ["2", "2"], ["a", "2"], ["0", "1", "2"], ["-1", "2"]])
+def test_bad_arguments_are_refused_by_name(args, capsys):
+    assert profile_flights.main(args) == 2
+    err = capsys.readouterr().err
+    assert repr(" ".join(args)) in err and "SHARE COUNT" in err
+
+
+@pytest.mark.slow
+def test_every_flight_flies_as_the_build_runs_it():
+    # as the build runs them: a fresh interpreter, the module's command line, one share of two
+    for share in (0, 1):
+        r = subprocess.run([sys.executable, "-m", "parafoil_cosim.orchestration.profile_flights", str(share), "2"],
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]

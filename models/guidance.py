@@ -164,12 +164,16 @@ _IU, _IV, _IW = 15, 16, 17
 
 # ----- pure geometry -------------------------------------------------------------------
 
+@cython.ccall
+@cython.returns(cython.double)
 @cython.locals(n0=cython.double, e0=cython.double, n1=cython.double, e1=cython.double)
 def bearing(n0: float, e0: float, n1: float, e1: float) -> float:
     """Course from (n0, e0) to (n1, e1) [rad], clockwise from north."""
     return atan2(e1 - e0, n1 - n0)
 
 
+@cython.ccall
+@cython.returns(cython.double)
 @cython.locals(course=cython.double, airspeed=cython.double, wind_n=cython.double, wind_e=cython.double, w_perp=cython.double, s=cython.double)
 def wind_corrected_heading(course: float, airspeed: float, wind_n: float, wind_e: float) -> float:
     """Heading that makes the ground track follow `course` (wind triangle).
@@ -183,6 +187,8 @@ def wind_corrected_heading(course: float, airspeed: float, wind_n: float, wind_e
     return wrap_angle(course - asin(s))
 
 
+@cython.ccall
+@cython.returns(cython.double)
 @cython.locals(course=cython.double, airspeed=cython.double, wind_n=cython.double, wind_e=cython.double, c=cython.double, s=cython.double, w_par=cython.double, w_perp=cython.double, v2=cython.double, gs=cython.double)
 def ground_speed_along(course: float, airspeed: float, wind_n: float, wind_e: float) -> float:
     """Ground speed achieved along `course` when the heading is wind-corrected [m/s] (floored)."""
@@ -204,6 +210,7 @@ def homing_heading(n: float, e: float, target_n: float, target_e: float, airspee
     return wind_corrected_heading(chi, airspeed, wind_n, wind_e)
 
 
+@cython.ccall
 @cython.locals(n=cython.double, e=cython.double, point_n=cython.double, point_e=cython.double, course=cython.double, k_path=cython.double, chi_inf=cython.double, c=cython.double, s=cython.double, dn=cython.double, de=cython.double, along=cython.double, cross=cython.double)
 def line_following_course(n: float, e: float, point_n: float, point_e: float, course: float,
                           k_path: float, chi_inf: float) -> tuple[float, float, float]:
@@ -384,6 +391,8 @@ def uturn_heading_command(psi_p: float, psi_final: float, turn_dir: int,
     return wrap_angle(psi_p + turn_dir * min(rem, HALF_PI)), False
 
 
+@cython.ccall
+@cython.returns(cython.double)
 @cython.locals(h_from=cython.double, h_to=cython.double, z0=cython.double, top=cython.double, bot=cython.double, ln_top=cython.double, mean=cython.double)
 def log_shear_mean_factor(h_from: float, h_to: float, z0: float) -> float:
     """Height-mean of a logarithmic wind profile u(z) = u(h_from) ln(z/z0) / ln(h_from/z0)

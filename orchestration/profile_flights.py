@@ -24,7 +24,9 @@ import sys
 FLIGHTS = (
     ("parawing-landing-sensors", {}),
     ("landing-sensors", {}),                                    # typical suite, brake actuator
-    ("landing-error-sources", {}),                              # ideal suite (its first variant)
+    # the ideal suite (its first variant) and the study's landing site: the landing-accuracy
+    # campaign's runs
+    ("landing-error-sources", {"controller.landing_site": "study"}),
     ("heading-tracking", {}),
     ("landing", {"wind.turbulence": "light"}),
     ("turn-riser-twist", {}),

@@ -50,6 +50,7 @@ class BuildExt(build_ext):
 
     def finalize_options(self):
         super().finalize_options()
+        self.unprofiled = []        # the modules that did not compile with their profile (compiled without)
         if not self.parallel:
             self.parallel = os.cpu_count() or 1     # the modules compile independently
 
@@ -57,7 +58,18 @@ class BuildExt(build_ext):
         # each module is optional on its own: one that fails to compile runs as Python, the
         # others stay compiled
         try:
-            super().build_extension(ext)
+            try:
+                super().build_extension(ext)
+            except Exception as exc:  # noqa: BLE001 - a compiler error of any kind
+                if "-fprofile-use" not in ext.extra_compile_args:
+                    raise
+                # with its profile it does not compile (e.g. the counts do not match the code):
+                # without it, as a build without a profile does
+                print(f"warning: {ext.name} did not compile with its profile ({type(exc).__name__}: "
+                      f"{exc}); it is compiled without")
+                ext.extra_compile_args = list(OPTIMIZE)
+                super().build_extension(ext)
+                self.unprofiled.append(ext.name)
         except Exception as exc:  # noqa: BLE001 - a compiler error of any kind
             _disown(ext.name, [Path(self.get_ext_fullpath(ext.name))], [Path(self.build_lib)])
             print(f"warning: {ext.name} was not compiled ({type(exc).__name__}: {exc}); it runs as "
@@ -109,8 +121,9 @@ class BuildExt(build_ext):
                 print(f"warning: the compiled modules are not profile-guided: the profile flights failed "
                       f"({failure}); they are compiled without a profile")
             else:
-                print(f"compiled {len(guided)} modules with profile-guided optimisation (profile flights: "
-                      f"{flown:.0f} s)")
+                print(f"compiled {len(guided) - len(self.unprofiled)} modules with profile-guided optimisation "
+                      f"(profile flights: {flown:.0f} s)"
+                      + (f"; {len(self.unprofiled)} without it (above)" if self.unprofiled else ""))
 
     def run(self):
         guided = [] if NO_PROFILE else _profiled_extensions(self.extensions)

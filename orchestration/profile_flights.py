@@ -12,7 +12,7 @@ discarded: only the counts matter.
 
     python -m parafoil_cosim.orchestration.profile_flights [SHARE COUNT]
 
-flies the flights whose index is SHARE modulo COUNT (default: all), so that the build can fly
+flies the flights whose index modulo COUNT is SHARE (default: all), so that the build can fly
 them in COUNT processes at once (the counts of processes that exit add up).
 """
 

@@ -1,6 +1,6 @@
 """The flights the build profiles the compiled modules on (orchestration/profile_flights.py).
 
-Code they never reach is compiled as cold (optimised for size, several tens of per cent slower),
+Code they never reach is compiled as cold (optimised for size, which runs slower),
 so they must reach every unit kind and mode the built-in scenarios fly; and a flight that fails
 makes the build fall back to binaries without a profile, so every one of them must fly.
 """

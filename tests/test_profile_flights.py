@@ -59,3 +59,16 @@ def test_every_flight_flies_as_the_build_runs_it():
         r = subprocess.run([sys.executable, "-m", "parafoil_cosim.orchestration.profile_flights", str(share), "2"],
                            capture_output=True, text=True, timeout=600)
         assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_no_installed_binary_is_instrumented():
+    # an instrumented binary would count every step and write its counts into whatever folder
+    # it runs in (an FMU host's, a user's), so only the build's own first compile may have them
+    from pathlib import Path
+
+    import parafoil_cosim.models as models
+    import parafoil_cosim.orchestration as orchestration
+    binaries = [f for pkg in (models, orchestration) for folder in pkg.__path__
+                for f in Path(folder).glob("*.so")]
+    instrumented = [f.name for f in binaries if b"__gcov_" in f.read_bytes()]
+    assert not instrumented, f"instrumented binaries installed: {instrumented}"

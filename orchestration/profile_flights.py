@@ -36,20 +36,27 @@ FLIGHTS = (
 )
 
 
-def fly(share: int = 0, count: int = 1) -> int:
-    """Fly the flights of this share on the direct backend; returns how many were flown."""
-    from .master import run
+def specs(share: int = 0, count: int = 1) -> list:
+    """The run specifications of the flights of this share, on the direct backend."""
     from .scenarios import load_scenario
-    flown = 0
+    out = []
     for i, (name, values) in enumerate(FLIGHTS):
         if i % count != share:
             continue
         spec = load_scenario(name)
         if spec.variants:
             spec = spec.runs()[0]
-        run(spec.with_overrides(values=values, backend="direct", origin="profile flights"), progress=False)
-        flown += 1
-    return flown
+        out.append(spec.with_overrides(values=values, backend="direct", origin="profile flights"))
+    return out
+
+
+def fly(share: int = 0, count: int = 1) -> int:
+    """Fly the flights of this share; returns how many were flown."""
+    from .master import run
+    flights = specs(share, count)
+    for spec in flights:
+        run(spec, progress=False)
+    return len(flights)
 
 
 def main(argv=None) -> int:

@@ -14,18 +14,8 @@ from parafoil_cosim.orchestration import profile_flights
 from parafoil_cosim.orchestration.scenarios import builtin_scenarios, load_scenario
 
 
-def _specs():
-    out = []
-    for name, values in profile_flights.FLIGHTS:
-        spec = load_scenario(name)
-        if spec.variants:
-            spec = spec.runs()[0]
-        out.append(spec.with_overrides(values=values, backend="direct"))
-    return out
-
-
 def test_flights_reach_every_unit_kind_and_mode_of_the_builtin_scenarios():
-    specs = _specs()
+    specs = profile_flights.specs()
     flown = {kind for s in specs for kind in s.system.components.values()}
     builtin = {kind for name in builtin_scenarios() for kind in load_scenario(name).system.components.values()}
     assert builtin <= flown, f"no profile flight steps {sorted(builtin - flown)}"

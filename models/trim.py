@@ -417,6 +417,55 @@ def _trim_cached(vehicle: Vehicle, delta_a: float, delta_s: float, rho: float) -
     return _trim(delta_a, delta_s, None, vehicle, rho)
 
 
+# the density at which the straight glides are searched (`_glides`): ISA sea level
+RHO_REFERENCE = 1.225
+_SIMILARITY_TOL = 1e-9     # [rad], [-]: how closely a mapped glide keeps its angles and scaled velocity
+
+
+@functools.lru_cache(maxsize=64)
+def _reference_glides(vehicle: Vehicle, delta_s: float) -> tuple:
+    """`find_trims`' straight glides of the vehicle at RHO_REFERENCE (a tuple: shared, not to
+    be changed)."""
+    return tuple(find_trims(0.0, delta_s, model_params(vehicle), RHO_REFERENCE))
+
+
+def _glides(vehicle: Vehicle, params: ModelParams, delta_s: float, rho: float) -> list[TrimResult]:
+    """The straight glides at density rho, from those at RHO_REFERENCE by similarity.
+
+    In a straight steady glide in still air every rate is zero, so the apparent-mass and
+    inertia terms drop out: what is left balances the weight against forces and moments that
+    are all 0.5 rho V^2 times a function of the angles (the canopy's and the payload's
+    aerodynamics; the enclosed air's weight is carried by its buoyancy). A glide at rho is
+    therefore the glide at rho_0 with the same angles and every speed (and rate) scaled by
+    sqrt(rho_0 / rho). Each mapped glide is solved again at rho from its scaled state and
+    must keep its angles and its scaled velocity within _SIMILARITY_TOL, and its stability
+    is analysed at rho (the apparent masses make the eigenvalues depend on the density);
+    where a glide does not map so, the search runs at rho itself (`find_trims`).
+    """
+    if rho == RHO_REFERENCE:
+        return list(_reference_glides(vehicle, delta_s))
+    reference = _reference_glides(vehicle, delta_s)
+    if not reference:
+        return find_trims(0.0, delta_s, params, rho)
+    u = check_inputs((0.0, delta_s, 0.0, 0.0, 0.0, rho), "trim")
+    scale = math.sqrt(RHO_REFERENCE / rho)
+    out = []
+    for g in reference:
+        z0 = g.z_tuple
+        guess = list(z0[:5]) + [scale * v for v in z0[5:]]      # the rates and the velocities
+        try:
+            z, r = _solve(u, params, guess)
+        except ModelInputError:
+            return find_trims(0.0, delta_s, params, rho)
+        speed = scale * math.hypot(z0[11], z0[12], z0[13])
+        if (any(abs(a - b) > _SIMILARITY_TOL for a, b in zip(z[:5], z0[:5]))
+                or any(abs(a - scale * b) > _SIMILARITY_TOL * speed for a, b in zip(z[11:], z0[11:]))):
+            return find_trims(0.0, delta_s, params, rho)
+        out.append(_analyse(z, u, params, r))
+    out.sort(key=lambda t: t.alpha_p)
+    return out
+
+
 def _trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
           vehicle: Vehicle | None = None, rho: float = 1.225, step: float = 0.01) -> TrimResult:
     """The trim the vehicle settles in at these controls.
@@ -432,7 +481,7 @@ def _trim(delta_a: float = 0.0, delta_s: float = 0.0, mu: float | None = None,
         v = v.with_rigging(mu)
     params = model_params(v)
     check_inputs((delta_a, delta_s, 0.0, 0.0, 0.0, rho), "trim")
-    glides = find_trims(0.0, delta_s, params, rho)
+    glides = _glides(v, params, delta_s, rho)
     if not glides:
         raise ModelInputError(f"no straight glide found for delta_s = {delta_s}, "
                               f"mu = {math.degrees(v.mu):.3f} deg")

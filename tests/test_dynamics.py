@@ -373,6 +373,59 @@ def test_glides_of_vehicles_differing_in_their_delta_a_derivatives_are_each_thei
     assert trim_module._trim_cached.cache_info().misses == 4
 
 
+@pytest.mark.parametrize("mu_deg, delta_s, rho", [(9.0, 0.0, 1.17), (9.0, 0.6, 0.8), (-6.0, 0.3, 1.05),
+                                                    (20.0, 1.0, 1.3)])
+def test_a_glide_at_any_density_is_the_search_at_that_density(vehicle, mu_deg, delta_s, rho):
+    """Dimensional analysis of a straight steady glide in still air: no rate, so the weight
+    balances forces that are all 0.5 rho V^2 times functions of the angles; the glide at rho
+    has the sea-level glide's angles and its speeds times sqrt(1.225 / rho). The trim at rho
+    is checked against that law, against the equations of motion at rho (zero rates of the
+    reduced states) and against the search from guesses run at rho itself (the oracle)."""
+    from parafoil_cosim.models import trim as trim_module
+
+    v = vehicle.with_rigging(math.radians(mu_deg))
+    params = dyn.model_params(v)
+    tr = trim_module._trim(0.0, delta_s, None, v, rho)
+    sea = trim_module._trim(0.0, delta_s, None, v, RHO0)
+    assert tr.alpha_p == pytest.approx(sea.alpha_p, abs=1e-10)
+    assert tr.gamma == pytest.approx(sea.gamma, abs=1e-10)
+    assert tr.airspeed == pytest.approx(sea.airspeed * math.sqrt(RHO0 / rho), rel=1e-10)
+    assert np.max(np.abs(trim_module.reduced_rhs(tr.z, (0.0, delta_s, 0.0, 0.0, 0.0, rho), params))) < 1e-10
+    found = trim_module.find_trims(0.0, delta_s, params, rho)
+    oracle = ([g for g in found if g.stable] or found)[0]
+    np.testing.assert_allclose(tr.z, oracle.z, atol=1e-10)
+    np.testing.assert_allclose(tr.eigenvalues, oracle.eigenvalues, atol=1e-9)
+    assert tr.stable == oracle.stable
+    # the eigenvalues are those at rho, not the sea-level ones scaled (the apparent masses
+    # grow with the density while the vehicle's own masses do not)
+    assert np.max(np.abs(tr.eigenvalues - sea.eigenvalues)) > 1e-3
+
+
+def test_a_reference_glide_that_does_not_map_to_the_density_is_not_used(vehicle, monkeypatch):
+    """Were the sea-level glide not the one at rho up to the speed scale (here: the glide of
+    another rigging angle handed in as the reference), the trim at rho is searched at rho."""
+    from parafoil_cosim.models import trim as trim_module
+
+    search = trim_module.find_trims
+    searched = []
+
+    def spy(delta_a, delta_s, params, rho=1.225, **kw):
+        searched.append(rho)
+        return search(delta_a, delta_s, params, rho, **kw)
+
+    other = search(0.0, 0.0, dyn.model_params(vehicle.with_rigging(math.radians(3.0))), RHO0)
+    oracle = search(0.0, 0.0, dyn.model_params(vehicle), 1.1)[0]
+    monkeypatch.setattr(trim_module, "find_trims", spy)
+    trim_module._trim(0.0, 0.0, None, vehicle, 1.15)
+    assert searched in ([], [RHO0])                 # a glide that maps: no search at 1.15
+    searched.clear()
+    monkeypatch.setattr(trim_module, "_reference_glides", lambda v, ds: tuple(other))
+    tr = trim_module._trim(0.0, 0.0, None, vehicle, 1.1)
+    assert searched == [1.1]
+    np.testing.assert_allclose(tr.z, oracle.z, atol=1e-10)
+    assert abs(tr.alpha_p - other[0].alpha_p) > 1e-3
+
+
 def test_a_step_whose_state_overflows_is_refused_with_the_state_before_it_kept(params, glide):
     """RK4 over a step far beyond the model's time scales overflows the state to inf and NaN:
     the step is refused by name (its time, its size), and the state passed in is untouched."""

@@ -5,6 +5,7 @@ The annotations and decorators only carry types for the compiler; uncompiled the
 
 compiled = False
 double = float
+bint = bool
 Py_ssize_t = int
 
 

@@ -943,20 +943,33 @@ class LandingGuidance:
             return n + s * math.cos(chi), e + s * math.sin(chi)
 
         p = touchdown(chi_ref)
+        half = 0.5 * self.site_margin
+        if site.grass_depth(p[0], p[1], True) >= half:
+            # that deep in the triangle, the point is primary and its grass depth no less: the
+            # test below in one polygon query
+            self.planned_touchdown, self.planned_area = p, PRIMARY
+            return None
         self._plan(*p)
-        if self.planned_area in GRASS and site.grass_depth(*p) >= 0.5 * self.site_margin:
+        if self.planned_area in GRASS and site.grass_depth(*p) >= half:
             return None
         tn, te = cfg.target_n, cfg.target_e
         step = math.radians(2.0)
         nstep = int(self.site_search_angle / step)
         rated = []
-        for i in range(-nstep, nstep + 1):
+        # the courses nearest chi_ref first (0, -1, 1, -2, ...): when the rank is the course
+        # offset, the first primary point deep enough is the choice below, the search can stop
+        for k in range(2 * nstep + 1):
+            i = (k + 1) // 2 if k % 2 == 0 else -((k + 1) // 2)
             q = touchdown(chi_ref + i * step)
             c = site.classify(*q)
             if c != RUNWAY:
                 dep = site.grass_depth(*q) if c in GRASS else 0.0
+                if not nearest_target and c == PRIMARY and dep >= self.site_margin:
+                    self._plan(*q)
+                    return wrap_angle(chi_ref + i * step)
                 rank = math.hypot(q[0] - tn, q[1] - te) if nearest_target else abs(i)
                 rated.append((c, dep, rank, i, q))
+        rated.sort(key=lambda r: r[3])      # course order: the ties below fall as they did
         for cls in (PRIMARY, ALTERNATE, OUTSIDE):
             pts = [r for r in rated if r[0] == cls]
             if not pts:

@@ -54,6 +54,18 @@ from typing import Optional, Sequence
 
 from .errors import require_finite, require_range
 
+try:
+    import cython
+except ImportError:          # Cython absent at run time (e.g. inside an FMU): plain Python
+    from . import _cython_shim as cython
+
+# the point queries below are typed for the compiler (C doubles, libm's sqrt: the function
+# Python's math.sqrt calls, so the values are the same); uncompiled, the declarations are inert
+if cython.compiled:
+    from cython.cimports.libc.math import sqrt
+else:
+    from math import sqrt
+
 FT = 0.3048
 SIDE_750 = 750.0 * FT      # 228.6 m
 SIDE_700 = 700.0 * FT      # 213.36 m
@@ -110,6 +122,8 @@ class ConvexPolygon:
             edges.append((a[0], a[1], dx, dy, dx * dx + dy * dy, sgn))
         self._edges = tuple(edges)
 
+    @cython.locals(px=cython.double, py=cython.double, strict=cython.bint, ax=cython.double, ay=cython.double,
+                   dx=cython.double, dy=cython.double, sgn=cython.double, c=cython.double)
     def contains(self, px: float, py: float, strict: bool = False) -> bool:
         """Whether (px, py) lies in the polygon, the boundary included unless strict."""
         for ax, ay, dx, dy, _, sgn in self._edges:
@@ -118,25 +132,41 @@ class ConvexPolygon:
                 return False
         return True
 
+    @cython.locals(px=cython.double, py=cython.double, inside=cython.bint, d2min=cython.double, ax=cython.double,
+                   ay=cython.double, dx=cython.double, dy=cython.double, L2=cython.double, sgn=cython.double,
+                   apx=cython.double, apy=cython.double, t=cython.double, ex=cython.double, ey=cython.double,
+                   d2=cython.double)
     def depth(self, px: float, py: float) -> float:
         """Signed distance of (px, py): positive inside (distance to the nearest edge), 0 on the
         boundary, negative outside (minus the distance to the polygon)."""
         inside = True
-        dmin = math.inf
+        d2min = math.inf
         for ax, ay, dx, dy, L2, sgn in self._edges:
-            apx, apy = px - ax, py - ay
+            apx = px - ax
+            apy = py - ay
             if sgn * (dx * apy - dy * apx) < 0.0:
                 inside = False
-            # the distance to the edge's segment
-            t = 0.0 if L2 == 0.0 else max(0.0, min(1.0, (apx * dx + apy * dy) / L2))
-            d = math.hypot(apx - t * dx, apy - t * dy)
-            if d < dmin:
-                dmin = d
-        return dmin if inside else -dmin
+            # the squared distance to the edge's segment (the root of the least one is taken)
+            t = 0.0
+            if L2 != 0.0:
+                t = (apx * dx + apy * dy) / L2
+                if t < 0.0:
+                    t = 0.0
+                elif t > 1.0:
+                    t = 1.0
+            ex = apx - t * dx
+            ey = apy - t * dy
+            d2 = ex * ex + ey * ey
+            if d2 < d2min:
+                d2min = d2
+        return sqrt(d2min) if inside else -sqrt(d2min)
 
+    @cython.locals(px=cython.double, py=cython.double, ex=cython.double, ey=cython.double)
     def distance_bound(self, px: float, py: float) -> float:
         """A lower bound of the distance of (px, py) to the polygon (0 or less near it)."""
-        return math.hypot(px - self._centre[0], py - self._centre[1]) - self._radius
+        ex = px - self._centre[0]
+        ey = py - self._centre[1]
+        return sqrt(ex * ex + ey * ey) - self._radius
 
 
 def convex_depth(p: Point, poly: Sequence[Point]) -> float:

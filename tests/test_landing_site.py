@@ -116,6 +116,34 @@ def test_classification_turns_with_the_site():
         assert set(counts) == {"primary", "alternate", "runway", "outside"}
 
 
+def segment_distance(p, a, b):
+    """Distance of p from the segment a-b: the nearest of its end points and the foot of the
+    perpendicular, where that foot lies on the segment."""
+    ab, ap = np.subtract(b, a), np.subtract(p, a)
+    t = float(np.dot(ap, ab) / np.dot(ab, ab))
+    ends = min(math.dist(p, a), math.dist(p, b))
+    return min(ends, math.dist(p, np.add(a, t * ab))) if 0.0 <= t <= 1.0 else ends
+
+
+def test_grass_depth_is_the_distance_to_the_nearest_grass_edge():
+    """Random points: on grass the depth is the distance to the nearest edge of the plot that
+    holds the point; off it, minus the distance to the nearest edge of any of the four plots
+    (the segment distances computed here)."""
+    site = LandingSite(30.0, 40.0, orientation=0.4)
+    polys = [site.primary] + list(site.plots)
+    rng = np.random.default_rng(11)
+    for p in rng.uniform(-500.0, 500.0, size=(300, 2)):
+        p = (30.0 + p[0], 40.0 + p[1])
+        edges = [[segment_distance(p, q[i], q[(i + 1) % len(q)]) for i in range(len(q))] for q in polys]
+        if site.classify(*p) in ("primary", "alternate"):
+            k = site.region(*p)[1]                  # plot k, or None on the triangle
+            assert site.grass_depth(*p) == pytest.approx(min(edges[0 if k is None else k + 1]), abs=1e-9)
+        else:
+            assert site.grass_depth(*p) == pytest.approx(-min(min(d) for d in edges), abs=1e-9)
+        assert site.grass_depth(*p, primary_only=True) == pytest.approx(
+            min(edges[0]) if site.classify(*p) == "primary" else -min(edges[0]), abs=1e-9)
+
+
 @pytest.mark.parametrize("kwargs, name", [
     (dict(runway_width=0.0), "runway_width"), (dict(plot_depth=-5.0), "plot_depth"),
     (dict(orientation=float("nan")), "orientation"), (dict(centre_n=float("inf")), "centre_n"),
@@ -211,6 +239,67 @@ def low_downwind_landing(vehicle, glide, config, site, wind_from_deg, wind_speed
     f = fly(vehicle, c, x0, 300.0, wind=wind, commands=commands, stop=lambda t, x: x[2] <= TOUCHDOWN)
     assert f.x[-1][2] <= TOUCHDOWN
     return site.classify(f.x[-1][0], f.x[-1][1]), planned
+
+
+def rule_course(g, n, e, h, chi_ref, va, ws, wn, we, nearest_target):
+    """The guidance's course rule (models/guidance.py, module docstring) evaluated by brute
+    force: every course searched, classified and rated, then chosen. (course or None,
+    planned touchdown, planned area)."""
+    from parafoil_cosim.models.controller import wrap_angle
+    from parafoil_cosim.models.guidance import ground_speed_along
+    site, cfg = g.site, g.config
+    hh = max(h - cfg.touchdown_height, 0.0)
+
+    def touchdown(chi):
+        s = hh * ground_speed_along(chi, va, wn, we) / ws
+        return n + s * math.cos(chi), e + s * math.sin(chi)
+
+    p = touchdown(chi_ref)
+    if site.classify(*p) in ("primary", "alternate") and site.grass_depth(*p) >= 0.5 * g.site_margin:
+        return None, p, site.classify(*p)
+    step = math.radians(2.0)
+    rated = []
+    for i in range(-int(g.site_search_angle / step), int(g.site_search_angle / step) + 1):
+        q = touchdown(chi_ref + i * step)
+        c = site.classify(*q)
+        if c == "runway":
+            continue
+        dep = site.grass_depth(*q) if c in ("primary", "alternate") else 0.0
+        rank = math.dist(q, (cfg.target_n, cfg.target_e)) if nearest_target else abs(i)
+        rated.append((c, dep, rank, i, q))
+    for cls in ("primary", "alternate", "outside"):
+        pts = [r for r in rated if r[0] == cls]
+        if pts:
+            deep = [r for r in pts if r[1] >= g.site_margin or cls == "outside"]
+            best = min(deep, key=lambda r: r[2]) if deep else max(pts, key=lambda r: r[1])
+            return wrap_angle(chi_ref + best[3] * step), best[4], cls
+    return None, p, site.classify(*p)
+
+
+def test_the_course_search_chooses_what_its_rule_chooses(landing_config):
+    """Straight-glide touchdowns around the site from random states and winds: the course the
+    guidance flies (or keeps) and the touchdown it plans are those of its rule evaluated by
+    brute force, in the final approach (least course change) and in the direct phase (nearest
+    the target)."""
+    site = LandingSite()
+    g = LandingGuidance(landing_config, site=site)
+    rng = np.random.default_rng(7)
+    outcomes = {}
+    for _ in range(600):
+        n, e = rng.uniform(-500.0, 500.0, 2) * rng.choice([0.3, 1.0])
+        h = rng.uniform(10.0, 80.0)
+        chi = rng.uniform(-math.pi, math.pi)
+        wn, we = rng.uniform(-6.0, 6.0, 2)
+        for nearest in (False, True):
+            expected = rule_course(g, n, e, h, chi, 10.3, 3.0, wn, we, nearest)
+            course = g._site_course(n, e, h, chi, 10.3, 3.0, wn, we, nearest_target=nearest)
+            assert (course, g.planned_touchdown, g.planned_area) == expected
+            key = ("kept" if course is None else "shifted", expected[2])
+            outcomes[key] = outcomes.get(key, 0) + 1
+    print(f"\noutcomes: {outcomes}")
+    for key in (("kept", "primary"), ("kept", "alternate"), ("shifted", "primary"), ("shifted", "alternate"),
+                ("shifted", "outside")):
+        assert outcomes.get(key, 0) >= 10, key
 
 
 def test_guidance_without_a_site_plans_nothing_about_it(glide):

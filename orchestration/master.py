@@ -33,6 +33,7 @@ import os
 import platform
 import shutil
 import sys
+import threading
 import time as _time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -151,6 +152,13 @@ class FMUUnit:
     """An FMU instance through fmpy's FMU2Slave, with batched value references."""
 
     _extracted: dict[tuple, str] = {}   # (FMU path, SHA-256) -> unzip dir, per process
+    # (unzip dir, model) -> fmpy objects whose instance is freed: a run takes one and
+    # instantiates it afresh, where a new one would cost fmpy milliseconds to look up the
+    # library's FMI functions, on every run of a campaign worker. No library is unloaded while
+    # the process runs Python (the README's FMU section: pythonfmu's binary must not be)
+    _idle: dict[tuple, list] = {}
+    _idle_lock = threading.Lock()
+    IDLE_MAX = 8                        # freed objects kept per FMU
 
     def __init__(self, instance: str, model: str, fmu_path: Path, md, digest: str):
         from fmpy import extract
@@ -185,9 +193,15 @@ class FMUUnit:
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._callbacks = cb          # keep the ctypes callbacks alive
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
-                             modelIdentifier=self.model, instanceName=self.instance)
-        self.fmu.instantiate(callbacks=cb, loggingOn=True)
+        with FMUUnit._idle_lock:
+            idle = FMUUnit._idle.get((self.unzipdir, self.model))
+            fmu = idle.pop() if idle else None
+        if fmu is None:
+            fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir, modelIdentifier=self.model,
+                            instanceName=self.instance)
+        fmu.instanceName = self.instance
+        self.fmu = fmu
+        fmu.instantiate(callbacks=cb, loggingOn=True)
         self.live = True
         self._ct = (ctypes, fmi2Real, fmi2ValueReference)
         # The stepping calls go straight to the FMU's functions, bypassing fmpy's wrappers
@@ -220,7 +234,10 @@ class FMUUnit:
 
     @staticmethod
     def _cleanup():
-        """Remove the folders this process extracted FMUs into."""
+        """Remove the folders this process extracted FMUs into (and the idle objects of their
+        FMUs, whose libraries stay loaded)."""
+        with FMUUnit._idle_lock:
+            FMUUnit._idle.clear()
         for d in FMUUnit._extracted.values():
             shutil.rmtree(d, ignore_errors=True)
         FMUUnit._extracted.clear()
@@ -324,13 +341,23 @@ class FMUUnit:
                 if status >= 1 or any(k in cat.lower() for k in kinds)]
 
     def terminate(self):
+        """fmi2Terminate and fmi2FreeInstance; the fmpy object is kept for the process's next
+        instance of this FMU (`_idle`) unless terminating failed."""
         if not self.live:
             return
         self.live = False
+        fmu = self.fmu
+        ok = False
         try:
-            self.fmu.terminate()
+            fmu.terminate()
+            ok = True
         finally:
-            self.fmu.freeInstance()
+            fmu.fmi2FreeInstance(fmu.component)
+            fmu.component = None
+            with FMUUnit._idle_lock:
+                idle = FMUUnit._idle.setdefault((self.unzipdir, self.model), [])
+                if ok and len(idle) < FMUUnit.IDLE_MAX:
+                    idle.append(fmu)
 
 
 # ----- results --------------------------------------------------------------------------------

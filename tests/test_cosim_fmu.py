@@ -297,6 +297,35 @@ def test_landing_in_turbulent_profile_wind_equals_the_direct_backend(built_fmus)
     assert fmu["controller.guidance_phase"][0] == -1.0
 
 
+def test_later_runs_in_a_process_instantiate_the_loaded_fmus_afresh(built_fmus, monkeypatch):
+    """A process's later runs take the FMUs it has loaded (fmpy looks their FMI functions up
+    once) and instantiate them afresh: run A, a different run B, then A again; the two A's are
+    equal bit for bit (nothing of B's instances lives on), and only the first run created
+    fmpy objects."""
+    import fmpy.fmi2
+
+    from parafoil_cosim.orchestration.master import FMUUnit
+
+    created = []
+    init = fmpy.fmi2.FMU2Slave.__init__
+
+    def counting(self, **kw):
+        created.append(kw["modelIdentifier"])
+        init(self, **kw)
+
+    monkeypatch.setattr(fmpy.fmi2.FMU2Slave, "__init__", counting)
+    monkeypatch.setattr(FMUUnit, "_idle", {})
+    a = {"wind.turbulence": "moderate", "wind.seed": 5}
+    first = fly(built_fmus, "landing", stop=6.0, **a)
+    assert sorted(created) == sorted(MODELS)
+    other = fly(built_fmus, "landing", stop=6.0, **{"wind.turbulence": "light", "wind.seed": 9,
+                                                    "parafoil.h0": 300.0})
+    again = fly(built_fmus, "landing", stop=6.0, **a)
+    assert len(created) == len(MODELS)
+    assert not np.array_equal(other.data, first.data)
+    assert np.array_equal(again.data, first.data)
+
+
 def test_the_fmus_run_their_own_code_not_the_hosts(built_fmus, monkeypatch):
     def sabotage(*args, **kwargs):
         raise AssertionError("an FMU called the host's parafoil_cosim")

@@ -9,7 +9,7 @@ What is computed, and called so in the report (`METHOD`):
   ``SS_between = sum_l n_l (m_l - m)^2``, ``SS_total = sum_i (y_i - m)^2``, the explained
   share ``eta^2 = SS_between / SS_total``, degrees of freedom k - 1 (k levels present) and
   N - k, ``F = (SS_between / (k - 1)) / (SS_within / (N - k))`` and its p-value
-  ``scipy.stats.f.sf(F, k - 1, N - k)``;
+  ``scipy.stats.f.sf(F, k - 1, N - k)`` (computed as it does, by ``scipy.special.fdtrc``);
 * over a drawn numeric factor: the R^2 of the single-variable least-squares line
   ``y = a + b x`` (the squared correlation), with 1 and N - 2 degrees of freedom,
   ``F = R^2 (N - 2) / (1 - R^2)`` and its p-value. A relation that is not linear (an angle
@@ -40,8 +40,10 @@ def _p_value(F, dfn, dfd):
         return None
     if math.isinf(F):
         return 0.0
-    from scipy.stats import f
-    return float(f.sf(F, dfn, dfd))
+    # the F distribution's survival function, as scipy.stats.f.sf computes it, without the
+    # import of all of scipy.stats at the end of every campaign
+    from scipy.special import fdtrc
+    return float(fdtrc(dfn, dfd, F))
 
 
 def anova_main_effect(y, levels: Sequence) -> dict | None:

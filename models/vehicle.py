@@ -330,7 +330,11 @@ def read_vehicle_document(path: str | Path) -> dict:
     Only a regular file of at most `MAX_VEHICLE_FILE_BYTES` is read (`files.read_small_file`).
     """
     p = Path(path)
-    text = read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError)
+    return _parse_vehicle_text(p, read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError))
+
+
+def _parse_vehicle_text(p: Path, text: str) -> dict:
+    """The document of a vehicle file's text (`read_vehicle_document`)."""
     if p.suffix.lower() == ".json":
         import json
         try:
@@ -350,15 +354,29 @@ def read_vehicle_document(path: str | Path) -> dict:
         raise VehicleFileError(f"vehicle file {str(p)!r} is not valid TOML: {exc}") from None
 
 
+# (path, JSON?, the file's text) -> the Vehicle validated from it: a campaign worker's every run
+# (the plant and the onboard model) reads the same file, parsed and validated once
+_LOADED: dict[tuple, Vehicle] = {}
+_LOADED_MAX = 32
+
+
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load and validate a vehicle file (TOML or JSON; the default vehicle when path is None)."""
+    """Load and validate a vehicle file (TOML or JSON; the default vehicle when path is None).
+    A file read again with the same text gives the Vehicle (immutable) validated the first time."""
     # the shipped file from whichever copy of the package still holds it (files.package_file)
     p = Path(path) if path is not None else package_file(__package__, "data", DEFAULT_VEHICLE_FILE.name)
-    doc = read_vehicle_document(p)
-    try:
-        return vehicle_from_dict(doc)
-    except VehicleFileError as exc:
-        raise VehicleFileError(f"{p}: {exc}") from None
+    text = read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError)
+    key = (str(p), p.suffix.lower() == ".json", text)
+    vehicle = _LOADED.get(key)
+    if vehicle is None:
+        try:
+            vehicle = vehicle_from_dict(_parse_vehicle_text(p, text))
+        except VehicleFileError as exc:
+            raise VehicleFileError(f"{p}: {exc}") from None
+        if len(_LOADED) >= _LOADED_MAX:
+            del _LOADED[next(iter(_LOADED))]
+        _LOADED[key] = vehicle
+    return vehicle
 
 
 def default_vehicle() -> Vehicle:

@@ -7,6 +7,7 @@ gives (a one-line error of the command line), never a traceback.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -147,7 +148,9 @@ def source_hash(subdirs=("models", "fmus")) -> str:
     return h.hexdigest()
 
 
+@functools.lru_cache(maxsize=1)
 def package_version() -> str:
+    """The installed distribution's version (read once per process)."""
     from importlib import metadata
     try:
         return metadata.version("parafoil-cosim")

@@ -79,6 +79,25 @@ def test_missing_and_unparsable_files_are_clear(tmp_path):
         load_vehicle(bad)
 
 
+def test_a_vehicle_file_rewritten_between_loads_is_read_anew(tmp_path):
+    """Within one process: the file as it is at each load, even rewritten at once with a
+    value of the same length (the same size, and within the file system's time stamp
+    resolution); broken after a good load, it is refused."""
+    text = DEFAULT_VEHICLE_FILE.read_text()
+    f = tmp_path / "v.toml"
+    f.write_text(text)
+    first = load_vehicle(f)
+    assert first.m_b == 135.0
+    assert "value = 135.0" in text
+    f.write_text(text.replace("value = 135.0", "value = 125.0", 1))
+    assert load_vehicle(f).m_b == 125.0
+    f.write_text(text)
+    assert load_vehicle(f).m_b == 135.0
+    f.write_text(text.replace("value = 135.0", "value = -35.0", 1))
+    with pytest.raises(VehicleFileError, match="payload.mass"):
+        load_vehicle(f)
+
+
 def test_angles_in_degrees_or_radians_agree():
     doc = _doc()
     doc["canopy"]["rigging_angle"] = {"value": math.radians(9.0), "unit": "rad", "source": "test"}

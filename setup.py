@@ -36,6 +36,10 @@ HERE = Path(__file__).resolve().parent
 PURE = os.environ.get("PARAFOIL_COSIM_PURE_PYTHON", "") in ("1", "true", "yes")
 NO_PROFILE = os.environ.get("PARAFOIL_COSIM_NO_PROFILE", "") in ("1", "true", "yes")
 OPTIMIZE = [] if os.name == "nt" else ["-O2", "-g0"]      # no debug info: the binaries travel inside every FMU
+# the modules written for the compiler (models/compiled.py TYPED: arithmetic on C doubles) at -O3,
+# which makes their C faster (a campaign's step by a few per cent) at no measurable build time;
+# the others, the interpreter's objects, gain nothing from it but a longer compile
+OPTIMIZE_TYPED = [] if os.name == "nt" else ["-O3", "-g0"]
 
 
 def _native_build():
@@ -51,6 +55,7 @@ class BuildExt(build_ext):
     def finalize_options(self):
         super().finalize_options()
         self.unprofiled = []        # the modules that did not compile with their profile (compiled without)
+        self.base_args = {}         # module -> its flags before the profile's (a fallback compiles with them)
         if not self.parallel:
             self.parallel = os.cpu_count() or 1     # the modules compile independently
 
@@ -67,7 +72,7 @@ class BuildExt(build_ext):
                 # without it, as a build without a profile does
                 print(f"warning: {ext.name} did not compile with its profile ({type(exc).__name__}: "
                       f"{exc}); it is compiled without")
-                ext.extra_compile_args = list(OPTIMIZE)
+                ext.extra_compile_args = list(self.base_args.get(ext.name, OPTIMIZE))
                 super().build_extension(ext)
                 self.unprofiled.append(ext.name)
         except Exception as exc:  # noqa: BLE001 - a compiler error of any kind
@@ -94,11 +99,12 @@ class BuildExt(build_ext):
         once, as usual): compile them instrumented, fly the profile flights on them, compile
         them again with the counts; without counts (the flights failed), again without."""
         compiler, force = self.compiler, self.force     # what run() turns into a compiler object
+        self.base_args = base = {ext.name: list(ext.extra_compile_args) for ext in guided}
         with tempfile.TemporaryDirectory(prefix="pfc-profile-") as counts:
             self.force = True               # an up-to-date binary is not instrumented
             for ext in guided:
-                ext.extra_compile_args = OPTIMIZE + ["-fprofile-generate", f"-fprofile-dir={counts}",
-                                                     "-fprofile-update=single"]
+                ext.extra_compile_args = base[ext.name] + ["-fprofile-generate", f"-fprofile-dir={counts}",
+                                                           "-fprofile-update=single"]
                 ext.extra_link_args = ["-fprofile-generate"]
             if not self._compile():
                 return
@@ -107,7 +113,7 @@ class BuildExt(build_ext):
             failure = _fly_profile_flights(root, counts)
             flown = time.perf_counter() - started
             for ext in guided:
-                ext.extra_compile_args = OPTIMIZE + ([] if failure else [
+                ext.extra_compile_args = base[ext.name] + ([] if failure else [
                     "-fprofile-use", f"-fprofile-dir={counts}", "-fprofile-correction", "-Wno-missing-profile"])
                 ext.extra_link_args = []
             # compile them again (their sources have not changed), and only them
@@ -269,7 +275,7 @@ if not PURE:
             stamp = (HERE / package_folder / module).with_suffix(compiled.STAMP_SUFFIX)
             stamp.write_text(compiled.source_digest(HERE / source) + "\n", encoding="ascii")
             return Extension(f"{compiled.COMPILED_AS[package_folder]}.{module}", [source], optional=True,
-                             extra_compile_args=list(OPTIMIZE))
+                             extra_compile_args=list(OPTIMIZE_TYPED if module in compiled.TYPED else OPTIMIZE))
 
         extensions = [stamped_extension(folder, name, f"{folder}/{name}.py") for folder, name in modules]
         # the FMUs' adapter: compiled from its source in fmus/ as the models package's module

@@ -36,8 +36,8 @@ class FMU3Unit(FMUUnit):
             cat = category.decode("utf-8", "replace") if isinstance(category, bytes) else str(category)
             self._log.append((int(status), cat, text))
 
-        self.fmu = FMU3Slave(guid=self.md.guid, unzipDirectory=self.unzipdir, modelIdentifier=self.model,
-                             instanceName=self.instance)
+        self.fmu = self._take_idle() or FMU3Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                                                  modelIdentifier=self.model, instanceName=self.instance)
         self.fmu.instantiate(loggingOn=True, logMessage=logger)    # fmpy keeps the callback alive
         self.live = True
         self._ct = (ctypes, fmi3Float64, fmi3ValueReference)
@@ -52,6 +52,10 @@ class FMU3Unit(FMUUnit):
                                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p)
         self._step_out = [fmi3Boolean(), fmi3Boolean(), fmi3Boolean(), fmi3Float64()]
         self._step_refs = tuple(ctypes.addressof(x) for x in self._step_out)
+
+    @staticmethod
+    def _free(fmu) -> None:
+        fmu.fmi3FreeInstance(fmu.component)
 
     def _check(self, fname, status):
         if status > 1:    # fmi3Warning

@@ -193,14 +193,8 @@ class FMUUnit:
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self._callbacks = cb          # keep the ctypes callbacks alive
-        with FMUUnit._idle_lock:
-            idle = FMUUnit._idle.get((self.unzipdir, self.model))
-            fmu = idle.pop() if idle else None
-        if fmu is None:
-            fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir, modelIdentifier=self.model,
-                            instanceName=self.instance)
-        fmu.instanceName = self.instance
-        self.fmu = fmu
+        self.fmu = fmu = self._take_idle() or FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzipdir,
+                                                        modelIdentifier=self.model, instanceName=self.instance)
         fmu.instantiate(callbacks=cb, loggingOn=True)
         self.live = True
         self._ct = (ctypes, fmi2Real, fmi2ValueReference)
@@ -227,6 +221,19 @@ class FMUUnit:
         if mod is None:
             return "not used"
         return "compiled" if getattr(mod, "COMPILED", False) else "plain"
+
+    def _take_idle(self):
+        """An idle fmpy object of this FMU (`_idle`), named for this instance, or None."""
+        with FMUUnit._idle_lock:
+            idle = FMUUnit._idle.get((self.unzipdir, self.model))
+            fmu = idle.pop() if idle else None
+        if fmu is not None:
+            fmu.instanceName = self.instance
+        return fmu
+
+    @staticmethod
+    def _free(fmu) -> None:
+        fmu.fmi2FreeInstance(fmu.component)
 
     def _check(self, fname, status):
         if status > 1:    # fmi2Warning
@@ -352,7 +359,7 @@ class FMUUnit:
             fmu.terminate()
             ok = True
         finally:
-            fmu.fmi2FreeInstance(fmu.component)
+            self._free(fmu)
             fmu.component = None
             with FMUUnit._idle_lock:
                 idle = FMUUnit._idle.setdefault((self.unzipdir, self.model), [])

@@ -114,6 +114,34 @@ def test_the_master_flies_heading_tracking_with_fmi3_as_with_fmi2(built_fmus, bu
     assert set(np.unique(r3["controller.saturated"])) == {0.0, 1.0}
 
 
+def test_later_fmi3_runs_in_a_process_instantiate_the_loaded_fmus_afresh(built_fmus3, monkeypatch):
+    """As with FMI 2.0: run A, a different run B, A again; the two A's equal bit for bit, and
+    only the first run created fmpy objects."""
+    import fmpy.fmi3
+
+    from parafoil_cosim.orchestration.master import FMUUnit, run
+    from parafoil_cosim.orchestration.scenarios import load_scenario
+
+    created = []
+    init = fmpy.fmi3.FMU3Slave.__init__
+
+    def counting(self, **kw):
+        created.append(kw["modelIdentifier"])
+        init(self, **kw)
+
+    monkeypatch.setattr(fmpy.fmi3.FMU3Slave, "__init__", counting)
+    monkeypatch.setattr(FMUUnit, "_idle", {})
+    spec = load_scenario("heading-tracking").with_overrides(
+        stop=3.0, fmus=str(built_fmus3["NDIController"].parent), fmi_version=3)
+    first = run(spec, progress=False)
+    assert len(created) == 3
+    other = run(spec.with_overrides(["parafoil.h0=300.0"]), progress=False)
+    again = run(spec, progress=False)
+    assert len(created) == 3
+    assert not np.array_equal(other.data, first.data)
+    assert np.array_equal(again.data, first.data)
+
+
 def test_the_run_refuses_fmus_of_the_other_version(built_fmus):
     from parafoil_cosim.orchestration.master import run
     from parafoil_cosim.orchestration.runspec import RunSpecError

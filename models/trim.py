@@ -443,7 +443,7 @@ def _glides(vehicle: Vehicle, params: ModelParams, delta_s: float, rho: float) -
     where a glide does not map so, the search runs at rho itself (`find_trims`).
     """
     if rho == RHO_REFERENCE:
-        return list(_reference_glides(vehicle, delta_s))
+        return [copy.copy(g) for g in _reference_glides(vehicle, delta_s)]    # the cached ones stay as they are
     reference = _reference_glides(vehicle, delta_s)
     if not reference:
         return find_trims(0.0, delta_s, params, rho)

@@ -330,7 +330,12 @@ def read_vehicle_document(path: str | Path) -> dict:
     Only a regular file of at most `MAX_VEHICLE_FILE_BYTES` is read (`files.read_small_file`).
     """
     p = Path(path)
-    return _parse_vehicle_text(p, read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError))
+    return _parse_vehicle_text(p, _read_vehicle_text(p))
+
+
+def _read_vehicle_text(p: Path) -> str:
+    """A vehicle file's text: a regular file of at most `MAX_VEHICLE_FILE_BYTES`."""
+    return read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError)
 
 
 def _parse_vehicle_text(p: Path, text: str) -> dict:
@@ -354,8 +359,8 @@ def _parse_vehicle_text(p: Path, text: str) -> dict:
         raise VehicleFileError(f"vehicle file {str(p)!r} is not valid TOML: {exc}") from None
 
 
-# (path, JSON?, the file's text) -> the Vehicle validated from it: a campaign worker's every run
-# (the plant and the onboard model) reads the same file, parsed and validated once
+# (path, the file's text) -> the Vehicle validated from it: a campaign worker's every run (the
+# plant and the onboard model) reads the same file, parsed and validated once
 _LOADED: dict[tuple, Vehicle] = {}
 _LOADED_MAX = 32
 
@@ -365,8 +370,8 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     A file read again with the same text gives the Vehicle (immutable) validated the first time."""
     # the shipped file from whichever copy of the package still holds it (files.package_file)
     p = Path(path) if path is not None else package_file(__package__, "data", DEFAULT_VEHICLE_FILE.name)
-    text = read_small_text(p, "vehicle file", MAX_VEHICLE_FILE_BYTES, VehicleFileError)
-    key = (str(p), p.suffix.lower() == ".json", text)
+    text = _read_vehicle_text(p)
+    key = (str(p), text)            # the path gives the format too (its suffix)
     vehicle = _LOADED.get(key)
     if vehicle is None:
         try:

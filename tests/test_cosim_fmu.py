@@ -304,17 +304,9 @@ def test_later_runs_in_a_process_instantiate_the_loaded_fmus_afresh(built_fmus, 
     fmpy objects."""
     import fmpy.fmi2
 
-    from parafoil_cosim.orchestration.master import FMUUnit
+    from fmpy_objects import fmpy_objects_created
 
-    created = []
-    init = fmpy.fmi2.FMU2Slave.__init__
-
-    def counting(self, **kw):
-        created.append(kw["modelIdentifier"])
-        init(self, **kw)
-
-    monkeypatch.setattr(fmpy.fmi2.FMU2Slave, "__init__", counting)
-    monkeypatch.setattr(FMUUnit, "_idle", {})
+    created = fmpy_objects_created(monkeypatch, fmpy.fmi2.FMU2Slave)
     a = {"wind.turbulence": "moderate", "wind.seed": 5}
     first = fly(built_fmus, "landing", stop=6.0, **a)
     assert sorted(created) == sorted(MODELS)

@@ -119,18 +119,11 @@ def test_later_fmi3_runs_in_a_process_instantiate_the_loaded_fmus_afresh(built_f
     only the first run created fmpy objects."""
     import fmpy.fmi3
 
-    from parafoil_cosim.orchestration.master import FMUUnit, run
+    from fmpy_objects import fmpy_objects_created
+    from parafoil_cosim.orchestration.master import run
     from parafoil_cosim.orchestration.scenarios import load_scenario
 
-    created = []
-    init = fmpy.fmi3.FMU3Slave.__init__
-
-    def counting(self, **kw):
-        created.append(kw["modelIdentifier"])
-        init(self, **kw)
-
-    monkeypatch.setattr(fmpy.fmi3.FMU3Slave, "__init__", counting)
-    monkeypatch.setattr(FMUUnit, "_idle", {})
+    created = fmpy_objects_created(monkeypatch, fmpy.fmi3.FMU3Slave)
     spec = load_scenario("heading-tracking").with_overrides(
         stop=3.0, fmus=str(built_fmus3["NDIController"].parent), fmi_version=3)
     first = run(spec, progress=False)
